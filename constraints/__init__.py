@@ -1,0 +1,1 @@
+"""Built-in constraint plugins of cloth-sandbox (registered like user plugins)."""

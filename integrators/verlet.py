@@ -1,0 +1,94 @@
+"""Position (Störmer) Verlet and velocity Verlet."""
+
+import taichi as ti
+
+from sandbox import Integrator, register_integrator
+
+__all__ = ["Verlet", "VelocityVerlet"]
+
+
+@register_integrator("verlet")
+@ti.data_oriented
+class Verlet(Integrator):
+    """Position Verlet: x(t + dt) = 2 x(t) - x(t - dt) + dt^2 a(t).
+
+    Order 2, one evaluation per step; symplectic, stable for ``w dt < 2``.
+    Starts with the lecture's step ``x(dt) = x0 + dt v0 + dt^2/2 a0``. The
+    velocity it reports (and feeds to dampers) is the second-order estimate
+    ``v(t + dt) = (x(t + dt) - x(t)) / dt + dt/2 a(t)``. A change of dt scales
+    the previous displacement by ``dt / dt_old`` (time-corrected Verlet).
+    Constraints need nothing more: a projected position becomes the new
+    ``x(t)``. Verlet, Phys. Rev. 159 (1967) 98.
+    """
+
+    order, evaluations = 2, 1
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        self.x_prev = ti.Vector.field(3, system.dtype, system.n)
+        self.reset()
+
+    def reset(self) -> None:
+        self.dt_prev = None
+
+    @ti.kernel
+    def _start(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
+        # x(dt) = x0 + dt v0 + dt^2/2 a0
+        for p in x:
+            self.x_prev[p] = x[p]
+            x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
+            v[p] += dt * a[p]
+
+    @ti.kernel
+    def _advance(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float, ratio: float):
+        # x_{n+1} = x_n + (x_n - x_{n-1}) dt/dt_old + dt^2 a_n
+        for p in x:
+            x_new = x[p] + (x[p] - self.x_prev[p]) * ratio + dt * dt * a[p]
+            v[p] = (x_new - x[p]) / dt + 0.5 * dt * a[p]
+            self.x_prev[p] = x[p]
+            x[p] = x_new
+
+    def step(self, system, dt: float) -> None:
+        system.eval_acceleration(system.x, system.v, system.a)
+        if self.dt_prev is None:
+            self._start(system.x, system.v, system.a, dt)
+        else:
+            self._advance(system.x, system.v, system.a, dt, dt / self.dt_prev)
+        self.dt_prev = dt
+
+
+@register_integrator("velocity_verlet")
+@ti.data_oriented
+class VelocityVerlet(Integrator):
+    """Velocity Verlet: x += dt v + dt^2/2 a(t), v += dt/2 (a(t) + a(t + dt)).
+
+    Order 2; symplectic without damping, stable for ``w dt < 2``. Two
+    evaluations per step: the start-of-step acceleration is evaluated afresh
+    rather than reused, so projections, pins and live parameter changes never
+    leave it stale. Dampers see the half-step velocity ``v + dt/2 a(t)`` in the
+    second evaluation. Swope et al., J. Chem. Phys. 76 (1982) 637.
+    """
+
+    order, evaluations = 2, 2
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        self.v_half = ti.Vector.field(3, system.dtype, system.n)
+        self.a_new = ti.Vector.field(3, system.dtype, system.n)
+
+    @ti.kernel
+    def _drift(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
+        for p in x:
+            self.v_half[p] = v[p] + 0.5 * dt * a[p]
+            x[p] += dt * self.v_half[p]
+
+    @ti.kernel
+    def _kick(self, v: ti.template(), dt: float):
+        for p in v:
+            v[p] = self.v_half[p] + 0.5 * dt * self.a_new[p]
+
+    def step(self, system, dt: float) -> None:
+        system.eval_acceleration(system.x, system.v, system.a)
+        self._drift(system.x, system.v, system.a, dt)
+        system.eval_acceleration(system.x, self.v_half, self.a_new, system.time + dt)
+        self._kick(system.v, dt)

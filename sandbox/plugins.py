@@ -1,0 +1,179 @@
+"""Plugin registries: one resolver for integrators and constraints.
+
+A plugin is found by id (``"rk4"``), import path (``"my_pkg.rk:Ralston"``),
+file (``"./ralston.py:Ralston"`` or ``"./ralston.py"``) or class. Built-ins are
+listed as lazy ``"module:Class"`` strings and loaded through the same path as a
+user's plugin, so the core never imports them. Installed packages add
+plugins through an entry-point group; a broken one is reported as a warning
+and kept out of the list, never a crash at start-up.
+"""
+
+from __future__ import annotations
+
+import difflib
+import importlib
+import importlib.util
+import sys
+import warnings
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from pathlib import Path
+
+__all__ = ["Registry", "PluginError", "PluginInfo"]
+
+
+class PluginError(LookupError):
+    """A plugin that cannot be found or loaded."""
+
+
+@dataclass(frozen=True)
+class PluginInfo:
+    name: str
+    origin: str        # "built-in", "entry point (dist)", "file: path", "registered"
+    target: str        # "module:Class" or a file path
+    description: str = ""
+
+
+def _first_line(cls) -> str:
+    return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+
+
+class Registry:
+    """Maps plugin ids to classes; see the module docstring for what it resolves."""
+
+    def __init__(self, kind: str, base: type | None, builtins: dict[str, str], group: str):
+        self.kind, self.base, self.group = kind, base, group
+        self._lazy: dict[str, tuple[str, str]] = {n: (t, "built-in") for n, t in builtins.items()}
+        self._classes: dict[str, type] = {}
+        self._origins: dict[str, str] = {}
+        self._scanned_entry_points = False
+        self._loading_origin: str | None = None
+
+    # -- registration -------------------------------------------------------------
+
+    def register(self, name: str):
+        """Class decorator: ``@register_integrator("ralston")``."""
+        if not name or not name.replace("_", "").replace("-", "").isalnum():
+            raise ValueError(f"{self.kind} id '{name}' must be letters, digits, '_' or '-'")
+
+        def decorate(cls):
+            if self.base is not None and not (isinstance(cls, type) and issubclass(cls, self.base)):
+                raise TypeError(f"{cls!r} is not a subclass of {self.base.__name__}")
+            existing = self._classes.get(name)
+            if existing is not None and existing.__qualname__ != cls.__qualname__:
+                warnings.warn(f"{self.kind} '{name}' is registered again by {cls.__module__}.{cls.__qualname__}",
+                              RuntimeWarning, stacklevel=2)
+            cls.name = name
+            self._classes[name] = cls
+            if name in self._lazy:
+                self._origins[name] = self._lazy[name][1]
+            else:
+                self._origins[name] = self._loading_origin or f"registered in {cls.__module__}"
+            return cls
+
+        return decorate
+
+    def _scan_entry_points(self):
+        if self._scanned_entry_points:
+            return
+        self._scanned_entry_points = True
+        for ep in entry_points(group=self.group):
+            if ep.name not in self._lazy:
+                dist = getattr(ep, "dist", None)
+                self._lazy[ep.name] = (ep.value, f"entry point ({dist.name if dist else 'installed'})")
+
+    # -- lookup ---------------------------------------------------------------------
+
+    def names(self) -> list[str]:
+        """Every id that can be resolved (built-in, installed and registered)."""
+        self._scan_entry_points()
+        return sorted(set(self._lazy) | set(self._classes))
+
+    def infos(self) -> list[PluginInfo]:
+        """One entry per plugin; broken installed plugins are warned about and skipped."""
+        out = []
+        for name in self.names():
+            try:
+                cls = self.get(name)
+            except PluginError as exc:
+                warnings.warn(str(exc), RuntimeWarning, stacklevel=2)
+                continue
+            target = self._lazy.get(name, (f"{cls.__module__}:{cls.__qualname__}", ""))[0]
+            out.append(PluginInfo(name, self._origins.get(name, "registered"), target, _first_line(cls)))
+        return out
+
+    def origin(self, name: str) -> str:
+        return self._origins.get(name, self._lazy.get(name, ("", "registered"))[1])
+
+    def get(self, spec):
+        """Resolve ``spec`` (id, ``module:Class``, file path, or class) to a class."""
+        if isinstance(spec, type):
+            if self.base is not None and not issubclass(spec, self.base):
+                raise PluginError(f"{spec!r} is not a subclass of {self.base.__name__}")
+            return spec
+        if not isinstance(spec, str) or not spec:
+            raise PluginError(f"a {self.kind} is given by a name, found {spec!r}")
+        if spec in self._classes:
+            return self._classes[spec]
+        self._scan_entry_points()
+        if spec in self._lazy:
+            target, origin = self._lazy[spec]
+            cls = self._import(target, origin)
+            self._classes.setdefault(spec, cls)
+            self._origins.setdefault(spec, origin)
+            return self._classes[spec]
+        path, _, attr = spec.rpartition(":") if ":" in spec else (spec, "", "")
+        if path.endswith(".py") or "/" in path or spec.endswith(".py"):
+            return self._load_file(path or spec, attr)
+        if ":" in spec:
+            return self._import(spec, "import path")
+        known = self.names()
+        close = difflib.get_close_matches(spec, known, n=1)
+        hint = f"; did you mean '{close[0]}'?" if close else ""
+        raise PluginError(f"unknown {self.kind} '{spec}'{hint} Available: {', '.join(known)}")
+
+    def _import(self, target: str, origin: str):
+        module_name, _, attr = target.partition(":")
+        try:
+            module = importlib.import_module(module_name)
+            cls = getattr(module, attr) if attr else None
+        except Exception as exc:  # a third-party plugin may fail in any way
+            raise PluginError(f"cannot load {self.kind} '{target}' ({origin}): {exc}") from exc
+        if cls is None or not isinstance(cls, type):
+            raise PluginError(f"'{target}' ({origin}) does not name a class")
+        return self.get(cls)
+
+    def _load_file(self, path: str, attr: str):
+        file = Path(path).expanduser().resolve()
+        if not file.is_file():
+            raise PluginError(f"{self.kind} plugin file not found: {path}")
+        module_name = f"cloth_sandbox_plugin_{abs(hash(str(file)))}"
+        module = sys.modules.get(module_name)
+        before = dict(self._classes)
+        if module is None:
+            spec = importlib.util.spec_from_file_location(module_name, file)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[module_name] = module
+            self._loading_origin = f"file {path}"
+            try:
+                spec.loader.exec_module(module)
+            except Exception as exc:
+                del sys.modules[module_name]
+                raise PluginError(f"cannot load {self.kind} plugin file {path}: {exc}") from exc
+            finally:
+                self._loading_origin = None
+        if attr:
+            cls = getattr(module, attr, None)
+            if not isinstance(cls, type):
+                raise PluginError(f"{path} has no class '{attr}'")
+            return self.get(cls)
+        found = [c for c in vars(module).values()
+                 if isinstance(c, type) and c.__module__ == module_name
+                 and (self.base is None or issubclass(c, self.base))]
+        new = [c for n, c in self._classes.items() if before.get(n) is not c and c in found]
+        candidates = new or found
+        if len(candidates) != 1:
+            names = ", ".join(c.__name__ for c in candidates) or "none"
+            raise PluginError(f"{path} defines {len(candidates)} {self.kind} classes ({names}); "
+                              f"name one as '{path}:ClassName'")
+        return candidates[0]

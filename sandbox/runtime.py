@@ -1,0 +1,81 @@
+"""The process-wide Taichi runtime: initialised once, on first use, never at import."""
+
+from __future__ import annotations
+
+import warnings
+
+import taichi as ti
+
+__all__ = ["ARCHS", "PRECISIONS", "BackendError", "init", "current", "float_type"]
+
+ARCHS = ("cpu", "gpu", "cuda", "vulkan", "metal")
+PRECISIONS = ("f32", "f64")
+
+
+class BackendError(RuntimeError):
+    """The requested Taichi backend is not available on this machine."""
+
+
+_current: tuple[str, str] | None = None  # (requested arch, precision)
+generation = 0  # bumped whenever the runtime is reset; fields of older generations are gone
+
+
+def _arch_name(arch) -> str:
+    return ti.lang.impl.current_cfg().arch.name if arch is None else str(arch)
+
+
+def init(arch: str = "cpu", precision: str = "f32") -> str:
+    """Initialise Taichi for ``arch`` and ``precision`` unless it already is.
+
+    ``gpu`` tries CUDA, Vulkan and Metal in turn and falls back to the CPU with
+    a warning. An explicitly named GPU backend that is missing is an error.
+    Changing arch or precision later resets Taichi, which invalidates every
+    field (and so every :class:`~sandbox.Simulation`) made before.
+
+    Returns:
+        The backend actually in use (``"x64"``, ``"arm64"``, ``"cuda"``, ``"vulkan"``, ``"metal"``).
+    """
+    global _current, generation
+    if arch not in ARCHS:
+        raise ValueError(f"unknown arch '{arch}'; expected one of {', '.join(ARCHS)}")
+    if precision not in PRECISIONS:
+        raise ValueError(f"unknown precision '{precision}'; expected f32 or f64")
+    if _current == (arch, precision):
+        return backend()
+    if _current is not None:
+        ti.reset()
+        generation += 1
+    wanted = {"cpu": ti.cpu, "gpu": [ti.cuda, ti.vulkan, ti.metal], "cuda": [ti.cuda],
+              "vulkan": [ti.vulkan], "metal": [ti.metal]}[arch]
+    ti.init(arch=wanted, default_fp=getattr(ti, precision), default_ip=ti.i32,
+            log_level=ti.WARN, random_seed=0)
+    got = backend()
+    _current = (arch, precision)
+    if arch == "gpu" and got in ("x64", "arm64"):
+        warnings.warn("no GPU backend (CUDA, Vulkan, Metal) is available; running on the CPU",
+                      RuntimeWarning, stacklevel=2)
+    elif arch in ("cuda", "vulkan", "metal") and got != arch:
+        ti.reset()
+        _current = None
+        generation += 1
+        hint = (" Install a Vulkan driver (Debian/Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1)."
+                if arch == "vulkan" else "")
+        raise BackendError(f"the {arch} backend is not available on this machine.{hint}")
+    return got
+
+
+def backend() -> str:
+    """The name of the backend Taichi runs on (``x64``, ``cuda``, ``vulkan``, ...)."""
+    return ti.lang.impl.current_cfg().arch.name
+
+
+def current() -> tuple[str, str] | None:
+    """``(arch, precision)`` as requested at the last :func:`init`, or None."""
+    return _current
+
+
+def float_type():
+    """The Taichi float type of the current precision."""
+    if _current is None:
+        raise RuntimeError("the Taichi runtime is not initialised; call sandbox.init() first")
+    return getattr(ti, _current[1])

@@ -1,0 +1,122 @@
+"""The Python API: :class:`Simulation` ties a scene, its system and an integrator."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from . import runtime
+from .build import build_arrays
+from .integrator import Integrator
+from .plugins import PluginError
+from .scene import Scene, SceneError, SceneIssue, load_scene
+from .system import ParticleSystem
+
+__all__ = ["Simulation"]
+
+
+class Simulation:
+    """A running simulation of one scene.
+
+    Args:
+        scene: a ``Scene``, a dict of the same structure, or a YAML file path.
+        arch: ``cpu``, ``gpu`` (GPU if any, else CPU with a warning), ``cuda``,
+            ``vulkan`` or ``metal``.
+        precision: ``f32`` or ``f64``.
+        integrator: overrides the scene's integrator (an id, a path, a class).
+
+    Several simulations can coexist when they share arch and precision; asking
+    for another arch or precision resets Taichi and retires the older ones.
+    """
+
+    def __init__(self, scene: Scene | dict | str | Path, arch: str = "cpu", precision: str = "f32",
+                 integrator=None):
+        from . import _INTEGRATORS
+
+        self.scene = load_scene(scene)
+        self.arch, self.precision = arch, precision
+        runtime.init(arch, precision)
+        self._generation = runtime.generation
+        self._registry = _INTEGRATORS
+        self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
+        self.dt = self.scene.dt
+        self.steps = 0
+        if integrator is None:
+            self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
+        else:
+            self._install(integrator, {})
+
+    # -- integrators ----------------------------------------------------------
+
+    def _install(self, spec, params: dict, from_scene: bool = False):
+        try:
+            cls = self._registry.get(spec)
+            instance = spec if isinstance(spec, Integrator) else cls(**params)
+        except PluginError as exc:
+            if from_scene:
+                raise SceneError([SceneIssue("integrator", str(exc))]) from None
+            raise
+        except TypeError as exc:
+            raise SceneError([SceneIssue("integrator", f"bad parameters for '{spec}': {exc}")]) from None
+        instance.bind(self.system)
+        self.integrator = instance
+
+    def set_integrator(self, spec, **params) -> None:
+        """Switch the integrator mid-run; positions, velocities and time are kept."""
+        self._check_alive()
+        self._install(spec, params)
+
+    @property
+    def integrator_name(self) -> str:
+        return self.integrator.name or type(self.integrator).__name__
+
+    # -- stepping -------------------------------------------------------------
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self.system.time
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` steps of ``self.dt``."""
+        self._check_alive()
+        system, integrator, dt = self.system, self.integrator, float(self.dt)
+        for _ in range(int(n)):
+            integrator.step(system, dt)
+            system.time += dt
+            self.steps += 1
+
+    def reset(self) -> None:
+        """Back to the scene's initial state and time 0; the integrator is kept."""
+        self._check_alive()
+        self.system.reset()
+        self.steps = 0
+        self.integrator.reset()
+
+    # -- reading state --------------------------------------------------------
+
+    def positions(self) -> np.ndarray:
+        """Positions [m], an N×3 float64 copy."""
+        self._check_alive()
+        return self.system.x.to_numpy().astype(np.float64)
+
+    def velocities(self) -> np.ndarray:
+        """Velocities [m/s], an N×3 float64 copy."""
+        self._check_alive()
+        return self.system.v.to_numpy().astype(np.float64)
+
+    def energy(self) -> dict[str, float]:
+        """``kinetic``, ``gravity``, ``spring`` and ``total`` energy [J]."""
+        self._check_alive()
+        return self.system.energy()
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum [kg m/s] (3-vector)."""
+        self._check_alive()
+        return self.system.momentum()
+
+    def _check_alive(self):
+        if self._generation != runtime.generation:
+            raise RuntimeError("this Simulation's Taichi fields are gone: Taichi was re-initialised for "
+                               f"another arch or precision (now {runtime.current()}); create it again")

@@ -1,0 +1,234 @@
+"""The particle system: state in Taichi fields and the force evaluation.
+
+Everything an integrator may do with the physics goes through one seam,
+:meth:`ParticleSystem.eval_acceleration`, evaluated on whatever trial fields
+the integrator holds. Springs are evaluated once each (one square root per
+spring) into a per-spring force field and then gathered per particle over a
+CSR adjacency, so no atomics are needed and results are deterministic.
+"""
+
+
+import numpy as np
+import taichi as ti
+
+from . import runtime
+from .build import SystemArrays
+
+__all__ = ["ParticleSystem", "ForceTerm"]
+
+
+class ForceTerm:
+    """An extra force seen by every acceleration evaluation (repulsion, wind, mouse).
+
+    Implementations add ``f / m`` (use ``system.inv_mass``, zero for pinned
+    particles) to ``a`` in a Taichi kernel; they must not overwrite it.
+    """
+
+    def add_acceleration(self, system, x, v, a, t: float) -> None:
+        raise NotImplementedError
+
+
+@ti.data_oriented
+class ParticleSystem:
+    """Particles and springs in Taichi fields, allocated once.
+
+    Attributes:
+        n, n_springs: number of particles and springs.
+        x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)``.
+        mass, inv_mass: [kg] and [1/kg]; ``inv_mass == 0`` marks a pinned particle.
+        a: acceleration scratch field [m/s^2] for integrators that need one.
+        spring_ends, rest_length, ks, kd, strain: the springs.
+        spring_force: force of each spring on its first end [N].
+        gravity, drag: global parameters, runtime kernel arguments.
+        force_terms: extra :class:`ForceTerm` objects (constraints, viewer).
+        bodies: the :class:`~sandbox.build.BodyLayout` of each body.
+    """
+
+    def __init__(self, arrays: SystemArrays, gravity=(0.0, -9.81, 0.0), drag: float = 0.0):
+        fp = runtime.float_type()
+        self.dtype = fp
+        self.n = len(arrays.positions)
+        self.n_springs = len(arrays.springs)
+        self.bodies = arrays.bodies
+        self.arrays = arrays
+        self.gravity = tuple(float(g) for g in gravity)
+        self.drag = float(drag)
+        self.time = 0.0
+        self.force_terms: list[ForceTerm] = []
+
+        n, s = self.n, max(self.n_springs, 1)
+        self.x = ti.Vector.field(3, fp, n)
+        self.v = ti.Vector.field(3, fp, n)
+        self.a = ti.Vector.field(3, fp, n)
+        self.mass = ti.field(fp, n)
+        self.inv_mass = ti.field(fp, n)
+        self.spring_ends = ti.Vector.field(2, ti.i32, s)
+        self.rest_length = ti.field(fp, s)
+        self.ks = ti.field(fp, s)
+        self.kd = ti.field(fp, s)
+        self.strain = ti.field(ti.i32, s)
+        self.family = ti.field(ti.i32, s)
+        self.spring_force = ti.Vector.field(3, fp, s)
+        # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1
+        self.adj_start = ti.field(ti.i32, n + 1)
+        self.adj_spring = ti.field(ti.i32, max(2 * self.n_springs, 1))
+        self.adj_sign = ti.field(fp, max(2 * self.n_springs, 1))
+        self._upload(arrays)
+
+    # -- set-up ---------------------------------------------------------------
+
+    def _upload(self, arrays: SystemArrays):
+        self.x.from_numpy(arrays.positions)
+        self.v.from_numpy(np.where(arrays.pinned[:, None], 0.0, arrays.velocities))
+        self.mass.from_numpy(arrays.masses)
+        self.inv_mass.from_numpy(np.where(arrays.pinned, 0.0, 1.0 / arrays.masses))
+        if self.n_springs:
+            self.spring_ends.from_numpy(arrays.springs)
+            self.rest_length.from_numpy(arrays.rest_lengths)
+            self.ks.from_numpy(arrays.ks)
+            self.kd.from_numpy(arrays.kd)
+            self.strain.from_numpy(arrays.strain.astype(np.int32))
+            self.family.from_numpy(arrays.family)
+            ends = arrays.springs
+            owner = np.concatenate([ends[:, 0], ends[:, 1]])
+            spring = np.concatenate([np.arange(self.n_springs)] * 2)
+            sign = np.concatenate([np.ones(self.n_springs), -np.ones(self.n_springs)])
+            order = np.lexsort((spring, owner))
+            start = np.zeros(self.n + 1, dtype=np.int32)
+            np.add.at(start, owner + 1, 1)
+            self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
+            self.adj_spring.from_numpy(spring[order].astype(np.int32))
+            self.adj_sign.from_numpy(sign[order])
+        else:
+            self.adj_start.fill(0)
+
+    def reset(self):
+        """Back to the initial state of the scene (positions, velocities, pins)."""
+        self._upload(self.arrays)
+        self.time = 0.0
+
+    # -- forces ---------------------------------------------------------------
+
+    @ti.kernel
+    def _spring_forces(self, x: ti.template(), v: ti.template(), count: ti.i32):
+        for s in range(count):
+            i, j = self.spring_ends[s][0], self.spring_ends[s][1]
+            d = x[j] - x[i]
+            length = d.norm()
+            r = ti.Vector.zero(self.dtype, 3)
+            if length > 1e-12:  # coincident ends: no defined direction, no force
+                r = d / length
+            k = self.ks[s]
+            if self.strain[s]:
+                k /= self.rest_length[s]
+            # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r, acting on i
+            self.spring_force[s] = (k * (length - self.rest_length[s]) + self.kd[s] * (v[j] - v[i]).dot(r)) * r
+
+    @ti.kernel
+    def _gather(self, v: ti.template(), a: ti.template(), gravity: ti.types.vector(3, float), drag: float):
+        for p in a:
+            f = -drag * v[p]
+            for k in range(self.adj_start[p], self.adj_start[p + 1]):
+                f += self.adj_sign[k] * self.spring_force[self.adj_spring[k]]
+            w = self.inv_mass[p]
+            a[p] = ti.Vector.zero(self.dtype, 3)
+            if w > 0:
+                a[p] = f * w + gravity
+
+    def eval_acceleration(self, x, v, a, t: float | None = None):
+        """Write the acceleration of every particle at state ``(x, v)`` and time ``t`` into ``a``.
+
+        Sums gravity, springs with dampers, linear drag and every extra force
+        term; zero for pinned particles. ``x``, ``v``, ``a`` are fields of the
+        same shape as :attr:`x` (the integrator's own trial fields).
+        """
+        if self.n_springs:
+            self._spring_forces(x, v, self.n_springs)
+        self._gather(v, a, ti.Vector(self.gravity), self.drag)
+        if self.force_terms:
+            t = self.time if t is None else t
+            for term in self.force_terms:
+                term.add_acceleration(self, x, v, a, t)
+
+    # -- diagnostics ----------------------------------------------------------
+
+    @ti.kernel
+    def _kinetic(self) -> float:
+        e = 0.0
+        for p in self.v:
+            e += 0.5 * self.mass[p] * self.v[p].norm_sqr()
+        return e
+
+    @ti.kernel
+    def _potential_gravity(self, gravity: ti.types.vector(3, float)) -> float:
+        e = 0.0
+        for p in self.x:
+            e -= self.mass[p] * gravity.dot(self.x[p])
+        return e
+
+    @ti.kernel
+    def _potential_springs(self, count: ti.i32) -> float:
+        e = 0.0
+        for s in range(count):
+            i, j = self.spring_ends[s][0], self.spring_ends[s][1]
+            stretch = (self.x[j] - self.x[i]).norm() - self.rest_length[s]
+            k = self.ks[s]
+            if self.strain[s]:
+                k /= self.rest_length[s]
+            e += 0.5 * k * stretch * stretch
+        return e
+
+    @ti.kernel
+    def _momentum(self) -> ti.types.vector(3, float):
+        p = ti.Vector.zero(self.dtype, 3)
+        for q in self.v:
+            p += self.mass[q] * self.v[q]
+        return p
+
+    def energy(self) -> dict[str, float]:
+        """Kinetic, gravitational and spring energy and their total [J]."""
+        kinetic = float(self._kinetic())
+        gravity = float(self._potential_gravity(ti.Vector(self.gravity)))
+        spring = float(self._potential_springs(self.n_springs)) if self.n_springs else 0.0
+        return {"kinetic": kinetic, "gravity": gravity, "spring": spring,
+                "total": kinetic + gravity + spring}
+
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum [kg m/s]."""
+        return np.array(self._momentum().to_numpy(), dtype=np.float64)
+
+    @ti.kernel
+    def _count_nonfinite(self) -> ti.i32:
+        bad = 0
+        for p in self.x:
+            for c in ti.static(range(3)):
+                for value in ti.static((self.x[p][c], self.v[p][c])):
+                    if ti.math.isnan(value) or ti.math.isinf(value):
+                        bad += 1
+        return bad
+
+    def state_is_finite(self) -> bool:
+        """True if every position and velocity is a finite number (a reduction, no copy)."""
+        return self._count_nonfinite() == 0
+
+    # -- parameters -----------------------------------------------------------
+
+    @ti.kernel
+    def _set_family(self, family: ti.i32, ks: float, kd: float, set_ks: ti.i32, set_kd: ti.i32):
+        for s in self.ks:
+            if self.family[s] == family:
+                if set_ks:
+                    self.ks[s] = ks
+                if set_kd:
+                    self.kd[s] = kd
+
+    def set_spring_parameters(self, family: int, ks: float | None = None, kd: float | None = None):
+        """Change ``ks``/``kd`` of every spring of one family (see :mod:`sandbox.build`)."""
+        if self.n_springs:
+            self._set_family(family, ks or 0.0, kd or 0.0, ks is not None, kd is not None)
+
+    @ti.kernel
+    def copy_state(self, x_from: ti.template(), v_from: ti.template(), x_to: ti.template(), v_to: ti.template()):
+        for p in x_from:
+            x_to[p] = x_from[p]
+            v_to[p] = v_from[p]
