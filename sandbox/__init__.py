@@ -11,7 +11,7 @@ from .scene import Scene, SceneError, SceneIssue, load_scene
 from .system import ForceTerm, ParticleSystem
 
 __all__ = [
-    "Simulation", "Scene", "SceneError", "SceneIssue", "load_scene", "init",
+    "Simulation", "Diverged", "Scene", "SceneError", "SceneIssue", "load_scene", "init",
     "Integrator", "ExplicitRK", "ButcherTableau", "Constraint", "ForceTerm", "ParticleSystem",
     "register_integrator", "register_constraint", "integrators", "constraints",
     "integrator_class", "constraint_class", "integrator_plugins", "constraint_plugins",
@@ -64,4 +64,4 @@ def constraint_plugins() -> list[PluginInfo]:
     return _CONSTRAINTS.infos()
 
 
-from .simulation import Simulation  # noqa: E402  (needs the registries above)
+from .simulation import Diverged, Simulation  # noqa: E402  (needs the registries above)

@@ -13,7 +13,25 @@ from .plugins import PluginError
 from .scene import Scene, SceneError, SceneIssue, load_scene
 from .system import ParticleSystem
 
-__all__ = ["Simulation"]
+__all__ = ["Simulation", "Diverged"]
+
+
+class Diverged(RuntimeError):
+    """The simulation blew up: non-finite state or runaway energy.
+
+    Attributes:
+        time: simulated time [s] of the check that failed.
+        integrator: the integrator's id.
+        dt: the step [s].
+        reason: what was seen.
+    """
+
+    def __init__(self, time: float, integrator: str, dt: float, reason: str):
+        self.time, self.integrator, self.dt, self.reason = time, integrator, dt, reason
+        super().__init__(
+            f"the simulation diverged at t = {time:.4g} s ({reason}) with integrator '{integrator}' "
+            f"and dt = {dt:g} s; try a smaller dt (e.g. {dt / 4:g}) or a stable integrator "
+            f"such as 'symplectic_euler' or 'verlet'")
 
 
 class Simulation:
@@ -30,6 +48,11 @@ class Simulation:
     for another arch or precision resets Taichi and retires the older ones.
     """
 
+    #: steps between divergence checks (a reduction kernel, no copy to numpy)
+    check_interval = 32
+    #: energy growth, relative to the scene's energy scale, that counts as divergence
+    energy_growth_limit = 1e4
+
     def __init__(self, scene: Scene | dict | str | Path, arch: str = "cpu", precision: str = "f32",
                  integrator=None):
         from . import _INTEGRATORS
@@ -42,6 +65,7 @@ class Simulation:
         self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
         self.dt = self.scene.dt
         self.steps = 0
+        self._energy_scale = self._energy_scale_of(self.system)
         if integrator is None:
             self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
         else:
@@ -86,6 +110,31 @@ class Simulation:
             integrator.step(system, dt)
             system.time += dt
             self.steps += 1
+            if self.steps % self.check_interval == 0:
+                self.check_divergence()
+
+    def check_divergence(self) -> None:
+        """Raise :class:`Diverged` if the state is not finite or the energy ran away."""
+        system = self.system
+        reason = None
+        if not system.state_is_finite():
+            reason = "positions or velocities are no longer finite"
+        else:
+            e = system.energy()
+            if e["kinetic"] + e["spring"] > self.energy_growth_limit * self._energy_scale:
+                reason = (f"kinetic + spring energy {e['kinetic'] + e['spring']:.3g} J exceeds "
+                          f"{self.energy_growth_limit:g} x the scene's energy scale {self._energy_scale:.3g} J")
+        if reason:
+            raise Diverged(system.time, self.integrator_name, float(self.dt), reason)
+
+    @staticmethod
+    def _energy_scale_of(system) -> float:
+        # initial kinetic + spring energy, plus what gravity can release over the scene's extent
+        arrays = system.arrays
+        e = system.energy()
+        extent = float(np.ptp(arrays.positions, axis=0).max()) + 1.0
+        g = float(np.linalg.norm(system.gravity))
+        return max(e["kinetic"] + e["spring"] + arrays.masses.sum() * g * extent, 1e-6)
 
     def reset(self) -> None:
         """Back to the scene's initial state and time 0; the integrator is kept."""
