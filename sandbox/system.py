@@ -77,16 +77,21 @@ class ParticleSystem:
 
     # -- set-up ---------------------------------------------------------------
 
+    def to_float(self, array) -> np.ndarray:
+        """``array`` as numpy floats of this system's precision (for ``from_numpy``)."""
+        return np.ascontiguousarray(array, dtype=np.float32 if self.dtype == ti.f32 else np.float64)
+
     def _upload(self, arrays: SystemArrays):
-        self.x.from_numpy(arrays.positions)
-        self.v.from_numpy(np.where(arrays.pinned[:, None], 0.0, arrays.velocities))
-        self.mass.from_numpy(arrays.masses)
-        self.inv_mass.from_numpy(np.where(arrays.pinned, 0.0, 1.0 / arrays.masses))
+        fp = self.to_float
+        self.x.from_numpy(fp(arrays.positions))
+        self.v.from_numpy(fp(np.where(arrays.pinned[:, None], 0.0, arrays.velocities)))
+        self.mass.from_numpy(fp(arrays.masses))
+        self.inv_mass.from_numpy(fp(np.where(arrays.pinned, 0.0, 1.0 / arrays.masses)))
         if self.n_springs:
             self.spring_ends.from_numpy(arrays.springs)
-            self.rest_length.from_numpy(arrays.rest_lengths)
-            self.ks.from_numpy(arrays.ks)
-            self.kd.from_numpy(arrays.kd)
+            self.rest_length.from_numpy(fp(arrays.rest_lengths))
+            self.ks.from_numpy(fp(arrays.ks))
+            self.kd.from_numpy(fp(arrays.kd))
             self.strain.from_numpy(arrays.strain.astype(np.int32))
             self.family.from_numpy(arrays.family)
             ends = arrays.springs
@@ -98,7 +103,7 @@ class ParticleSystem:
             np.add.at(start, owner + 1, 1)
             self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
             self.adj_spring.from_numpy(spring[order].astype(np.int32))
-            self.adj_sign.from_numpy(sign[order])
+            self.adj_sign.from_numpy(fp(sign[order]))
         else:
             self.adj_start.fill(0)
 
