@@ -23,7 +23,7 @@ from .yamlio import YamlDocument, YamlError, load_yaml
 __all__ = [
     "Scene", "SceneError", "SceneIssue", "load_scene",
     "ParticlesBody", "ClothBody", "ParticleSpec", "SpringSpec", "SpringFamily", "ClothSprings",
-    "IntegratorSpec",
+    "IntegratorSpec", "CameraSpec", "WindSpec",
 ]
 
 Float = Annotated[float, Strict()]
@@ -50,11 +50,79 @@ class IntegratorSpec(_Spec):
         return dict(self.model_extra or {})
 
 
+def _nonzero(value, what: str):
+    if sum(c * c for c in value) == 0.0:
+        raise ValueError(f"{what} must not be the zero vector")
+    return value
+
+
+# --------------------------------------------------------------------------- kinematic motion
+
+
+class OrbitMotion(_Spec):
+    """Rotation about an axis at a constant angular speed (a carousel); see :mod:`sandbox.motion`."""
+
+    type: Literal["orbit"]
+    center: Vec3 = Field((0.0, 0.0, 0.0), description="a point on the rotation axis [m]")
+    axis: Vec3 = Field((0.0, 1.0, 0.0), description="rotation axis, right-handed (normalised)")
+    period: PositiveFloat = Field(description="time for one revolution [s]")
+    turn: Bool = Field(True, description="true: the object turns with the orbit (a carousel seat); "
+                                         "false: it keeps its orientation (a Ferris wheel gondola)")
+    spin_up: NonNegativeFloat = Field(0.0, description="time to reach full angular speed from rest [s]")
+
+    @field_validator("axis")
+    @classmethod
+    def _axis_not_zero(cls, value):
+        return _nonzero(value, "the orbit axis")
+
+
+class OscillateMotion(_Spec):
+    """A straight back-and-forth: ``d(t) = amplitude (1 - cos(2 pi t / period)) / 2``."""
+
+    type: Literal["oscillate"]
+    amplitude: Vec3 = Field(description="the farthest displacement from the start [m]; "
+                                        "its direction is the line of motion")
+    period: PositiveFloat = Field(description="time for one there-and-back [s]")
+
+
+class Keyframe(_Spec):
+    time: NonNegativeFloat = Field(description="time of this key [s]")
+    offset: Vec3 = Field((0.0, 0.0, 0.0), description="displacement from the initial position [m]")
+    angle: Float = Field(0.0, description="rotation about the motion's axis through its pivot [deg]")
+
+
+class KeyframeMotion(_Spec):
+    """Keys of offset and turning angle, linearly interpolated; held before the first and after the last."""
+
+    type: Literal["keyframes"]
+    keys: list[Keyframe] = Field(min_length=1, description="keys in increasing time")
+    axis: Vec3 = Field((0.0, 1.0, 0.0), description="axis of the keys' rotation (normalised)")
+    pivot: Vec3 | None = Field(None, description="rotation centre at t = 0 [m]; "
+                                                 "default: the object's centre (pin group centroid)")
+    loop: Bool = Field(False, description="repeat from the first key after the last")
+
+    @field_validator("axis")
+    @classmethod
+    def _axis_not_zero(cls, value):
+        return _nonzero(value, "the keyframe axis")
+
+    @field_validator("keys")
+    @classmethod
+    def _increasing(cls, keys):
+        if any(b.time <= a.time for a, b in zip(keys, keys[1:])):
+            raise ValueError("key times must increase strictly")
+        return keys
+
+
+Motion = Annotated[Union[OrbitMotion, OscillateMotion, KeyframeMotion], Field(discriminator="type")]
+
+
 class ParticleSpec(_Spec):
     position: Vec3 = Field(description="initial position [m]")
     velocity: Vec3 = Field((0.0, 0.0, 0.0), description="initial velocity [m/s]")
     mass: PositiveFloat = Field(1.0, description="mass [kg]")
     pinned: Bool = Field(False, description="a pinned particle never moves")
+    motion: Motion | None = Field(None, description="kinematic path of a pinned particle")
 
 
 class SpringSpec(_Spec):
@@ -89,6 +157,20 @@ class ClothSprings(_Spec):
 
 PIN_NAMES = ("top_left", "top_right", "bottom_left", "bottom_right",
              "top_edge", "bottom_edge", "left_edge", "right_edge")
+PinName = Literal[PIN_NAMES]
+PinIndex = Annotated[int, Strict(), Field(ge=0)]
+
+
+class PinGroup(_Spec):
+    """Pins that move together along a kinematic ``motion`` (a cape's top edge on a moving anchor)."""
+
+    at: Union[PinName, PinIndex, list[Union[PinName, PinIndex]]] = Field(
+        description="a corner or edge name, a particle index, or a list of them")
+    motion: Motion | None = Field(None, description="path of the pinned particles; none: they stay put")
+
+    @property
+    def items(self) -> list:
+        return list(self.at) if isinstance(self.at, list) else [self.at]
 
 
 class ClothBody(_Spec):
@@ -108,7 +190,9 @@ class ClothBody(_Spec):
     orientation: Literal["vertical", "horizontal"] = Field(
         "vertical", description="vertical: in the x-y plane; horizontal: in the x-z plane")
     springs: ClothSprings = ClothSprings()
-    pins: list[Union[Literal[PIN_NAMES], Annotated[int, Strict(), Field(ge=0)]]] = Field(default_factory=list)
+    pins: list[Union[PinName, PinIndex, PinGroup]] = Field(
+        default_factory=list, description="pinned particles: a corner or edge name, a particle index, or a "
+                                          "mapping {at: ..., motion: ...} for pins that follow a motion")
 
     @property
     def count(self) -> int:
@@ -116,6 +200,36 @@ class ClothBody(_Spec):
 
 
 Body = Annotated[Union[ParticlesBody, ClothBody], Field(discriminator="type")]
+
+
+class CameraSpec(_Spec):
+    """Where the viewer and the video camera start; default: framed from the scene's bounds."""
+
+    position: Vec3 | None = Field(None, description="eye position [m]; default: in front of the scene")
+    target: Vec3 | None = Field(None, description="the point looked at [m]; default: the scene's centre")
+    fov: Annotated[float, Strict(), Field(gt=0, lt=180)] = Field(45.0, description="vertical field of view [deg]")
+
+
+class WindSpec(_Spec):
+    """Moving air: each free particle is dragged towards the air velocity.
+
+    ``a = coupling (u - v)`` with the air velocity ``u = speed * direction``,
+    modulated by gusts that travel with the air (see :mod:`sandbox.wind`).
+    """
+
+    direction: Vec3 = Field((1.0, 0.0, 0.0), description="direction the air moves to (normalised)")
+    speed: NonNegativeFloat = Field(2.0, description="air speed [m/s]")
+    coupling: PositiveFloat = Field(1.0, description="drag rate towards the air velocity [1/s]")
+    gust: NonNegativeFloat = Field(0.0, description="relative gust amplitude; 0 = steady, 1 = 0 to 2x speed")
+    gust_frequency: PositiveFloat = Field(0.5, description="gusts per second [Hz]")
+    enabled: Bool = Field(True, description="the viewer can switch the wind on and off")
+
+    @field_validator("direction")
+    @classmethod
+    def _direction_not_zero(cls, value):
+        if sum(c * c for c in value) == 0.0:
+            raise ValueError("the wind direction must not be the zero vector")
+        return value
 
 
 class Scene(_Spec):
@@ -127,6 +241,8 @@ class Scene(_Spec):
     drag: NonNegativeFloat = Field(0.0, description="linear air drag, f = -drag v [N s/m]")
     integrator: Union[str, IntegratorSpec] = Field("symplectic_euler", description="integrator id or mapping")
     bodies: list[Body] = Field(min_length=1)
+    camera: CameraSpec | None = Field(None, description="initial viewer and video camera")
+    wind: WindSpec | None = Field(None, description="moving air acting on every free particle")
 
     @field_validator("integrator", mode="before")
     @classmethod

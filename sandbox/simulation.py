@@ -12,6 +12,7 @@ from .integrator import Integrator
 from .plugins import PluginError
 from .scene import Scene, SceneError, SceneIssue, load_scene
 from .system import ParticleSystem
+from .wind import Wind
 
 __all__ = ["Simulation", "Diverged"]
 
@@ -63,9 +64,15 @@ class Simulation:
         self._generation = runtime.generation
         self._registry = _INTEGRATORS
         self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
+        #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
+        self.wind = Wind(self.scene.wind)
+        self.system.force_terms.append(self.wind)
         self.dt = self.scene.dt
         self.steps = 0
         self._energy_scale = self._energy_scale_of(self.system)
+        # moving air can bring the cloth up to its speed (and gusts beyond)
+        air = self.wind.speed * (1.0 + self.wind.gust)
+        self._energy_scale += 0.5 * float(self.system.arrays.masses.sum()) * air * air
         if integrator is None:
             self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
         else:
