@@ -1,0 +1,179 @@
+"""The scene runner: frames of substeps, handed to a viewer backend.
+
+One loop drives the window, the video file and the null backend alike; the
+runner never asks which one it has. Per frame it shows the current state,
+then advances ``round(1 / (fps dt))`` substeps of the scene's ``dt``, so
+simulated time runs at the scene's rate whatever the display does. A machine
+that cannot keep up makes the viewer say so (:attr:`Runner.behind`) instead of
+silently slowing time down.
+
+A backend is any object with these methods:
+
+``open(runner)``
+    Called once before the first frame.
+``is_open() -> bool``
+    False ends the run (the user closed the window).
+``show(runner)``
+    Present the current state: draw and handle input, or encode a frame.
+``diverged(runner, error) -> bool``
+    The step raised :class:`~sandbox.Diverged`; the last finite state is
+    restored and the runner paused. Return True to carry on (a window shows
+    the message), False to end the run with the error.
+``close(runner, completed)``
+    Called once at the end; ``completed`` is False after an error or an
+    interrupt (a video backend then discards its partial file).
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import taichi as ti
+
+from .interaction import Interaction
+from .simulation import Diverged, Simulation
+
+__all__ = ["Runner", "substeps_per_frame"]
+
+
+def substeps_per_frame(fps: float, dt: float) -> int:
+    """``round(1 / (fps dt))``, at least one."""
+    return max(1, round(1.0 / (fps * dt)))
+
+
+class Runner:
+    """Run a :class:`~sandbox.Simulation` frame by frame into a backend.
+
+    Args:
+        simulation: what to run.
+        backend: where frames go (see the module docstring).
+        fps: frames per second of the display or video.
+        frames: stop after showing this many frames; None runs until the
+            backend closes.
+
+    Attributes:
+        paused: no substeps are taken while True (frames are still shown).
+        frame: frames shown so far.
+        error: the last :class:`~sandbox.Diverged`, until the next reset.
+        interaction: grab, drag and pin particles (:mod:`sandbox.interaction`).
+    """
+
+    def __init__(self, simulation: Simulation, backend, fps: float = 60.0, frames: int | None = None):
+        self.simulation = simulation
+        self.backend = backend
+        self.fps = float(fps)
+        self.frames = frames
+        self.frame = 0
+        self.paused = False
+        self.error: Diverged | None = None
+        self.interaction = Interaction(simulation)
+        self._step_requested = False
+        self._pace: deque[tuple[float, float]] = deque()  # (wall clock, simulated time) while running
+        system = simulation.system
+        self._safe_x = ti.Vector.field(3, system.dtype, system.n)
+        self._safe_v = ti.Vector.field(3, system.dtype, system.n)
+        self._save()
+
+    # -- the loop -----------------------------------------------------------------
+
+    @property
+    def substeps(self) -> int:
+        """Substeps per frame at the current ``dt``."""
+        return substeps_per_frame(self.fps, self.simulation.dt)
+
+    def run(self) -> None:
+        """Show and advance frames until done or the backend closes.
+
+        Raises:
+            Diverged: if the simulation blew up and the backend did not take it.
+        """
+        backend = self.backend
+        completed = False
+        try:
+            backend.open(self)
+            while backend.is_open():
+                backend.show(self)
+                self.frame += 1
+                if self.frames is not None and self.frame >= self.frames:
+                    break
+                self.advance()
+            completed = True
+        finally:
+            backend.close(self, completed)
+
+    def advance(self) -> None:
+        """One frame's substeps (none while paused, unless a single step was requested)."""
+        if self.paused and not self._step_requested:
+            self._pace.clear()
+            return
+        self._step_requested = False
+        try:
+            self.interaction.step_frame(self.substeps)
+            self.simulation.check_divergence()
+        except Diverged as error:
+            self._restore()
+            self.paused, self.error = True, error
+            if not self.backend.diverged(self, error):
+                raise
+            return
+        self._save()
+        self._pace.append((time.perf_counter(), self.simulation.time))
+        while len(self._pace) > 2 and self._pace[-1][0] - self._pace[0][0] > 1.0:
+            self._pace.popleft()
+
+    # -- the last finite state ------------------------------------------------------
+
+    def _save(self):
+        system = self.simulation.system
+        system.copy_state(system.x, system.v, self._safe_x, self._safe_v)
+        self._safe_time, self._safe_steps = system.time, self.simulation.steps
+
+    def _restore(self):
+        sim = self.simulation
+        sim.system.copy_state(self._safe_x, self._safe_v, sim.system.x, sim.system.v)
+        sim.system.time, sim.steps = self._safe_time, self._safe_steps
+        self.interaction.release()
+        sim.integrator.reset()
+
+    # -- controls -----------------------------------------------------------------
+
+    def toggle_pause(self) -> None:
+        self.paused = not self.paused
+
+    def request_step(self) -> None:
+        """Advance exactly one frame at the next :meth:`advance`, then stay paused."""
+        self.paused = True
+        self._step_requested = True
+
+    def reset(self) -> None:
+        """Back to the scene's initial state and time 0."""
+        self.simulation.reset()
+        self.interaction.reset()
+        self.error = None
+        self._pace.clear()
+        self._save()
+
+    def set_integrator(self, spec) -> None:
+        """Switch the integrator live; the cloth keeps moving."""
+        self.simulation.set_integrator(spec)
+
+    def set_dt(self, dt: float) -> None:
+        """Change the step [s]; substeps per frame follow."""
+        self.simulation.dt = float(dt)
+
+    # -- pace -----------------------------------------------------------------------
+
+    @property
+    def realtime_ratio(self) -> float | None:
+        """Simulated seconds per wall-clock second over the last second of running, or None."""
+        if len(self._pace) < 2 or self._pace[-1][0] - self._pace[0][0] < 0.25:
+            return None
+        (w0, t0), (w1, t1) = self._pace[0], self._pace[-1]
+        return (t1 - t0) / (w1 - w0)
+
+    @property
+    def behind(self) -> bool:
+        """True if simulated time runs noticeably slower than real time."""
+        ratio = self.realtime_ratio
+        return ratio is not None and ratio < 0.9

@@ -1,0 +1,110 @@
+"""An orbit camera: a target, a distance and two angles; rays for picking, projection for tests."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["OrbitCamera"]
+
+WORLD_UP = np.array([0.0, 1.0, 0.0])
+MAX_PITCH = math.radians(89.0)
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+@dataclass
+class OrbitCamera:
+    """Looks at ``target`` from ``distance`` [m]; ``yaw`` turns about +y, ``pitch`` raises the eye.
+
+    ``yaw = pitch = 0`` puts the eye on the +z side looking towards -z, the
+    front of a vertical cloth. ``fov`` is the vertical field of view [deg].
+    """
+
+    target: np.ndarray
+    distance: float
+    yaw: float = 0.0
+    pitch: float = 0.0
+    fov: float = 45.0
+
+    @classmethod
+    def framing(cls, lo, hi, spec=None) -> "OrbitCamera":
+        """A camera that shows the box ``lo``–``hi`` [m], or the scene's ``camera:`` spec."""
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        fov = spec.fov if spec is not None else 45.0
+        centre = (lo + hi) / 2
+        target = np.asarray(spec.target, dtype=np.float64) if spec is not None and spec.target else centre
+        if spec is not None and spec.position is not None:
+            offset = np.asarray(spec.position, dtype=np.float64) - target
+            distance = float(np.linalg.norm(offset)) or 1.0
+            return cls(target, distance, math.atan2(offset[0], offset[2]),
+                       math.asin(max(-1.0, min(1.0, offset[1] / distance))), fov)
+        radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.05)
+        # the bounding sphere fits the vertical field of view, with a margin
+        distance = 1.15 * radius / math.sin(math.radians(fov) / 2)
+        return cls(target, distance, math.radians(25.0), math.radians(12.0), fov)
+
+    # -- pose -----------------------------------------------------------------------
+
+    def eye(self) -> np.ndarray:
+        cp = math.cos(self.pitch)
+        return self.target + self.distance * np.array(
+            [cp * math.sin(self.yaw), math.sin(self.pitch), cp * math.cos(self.yaw)])
+
+    def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Unit ``forward``, ``right`` and ``up`` vectors of the view."""
+        forward = _unit(self.target - self.eye())
+        right = _unit(np.cross(forward, WORLD_UP))
+        return forward, right, np.cross(right, forward)
+
+    def orbit(self, dyaw: float, dpitch: float) -> None:
+        """Turn about the target [rad]."""
+        self.yaw += dyaw
+        self.pitch = max(-MAX_PITCH, min(MAX_PITCH, self.pitch + dpitch))
+
+    def pan(self, dx: float, dy: float) -> None:
+        """Slide the view by fractions of its height; the scene follows the mouse."""
+        _, right, up = self.basis()
+        height = 2 * self.distance * math.tan(math.radians(self.fov) / 2)
+        self.target = self.target - height * (dx * right + dy * up)
+
+    def zoom(self, factor: float) -> None:
+        """Move the eye towards (factor < 1) or away from the target."""
+        self.distance = max(1e-3, self.distance * factor)
+
+    # -- screen ---------------------------------------------------------------------
+
+    def ray(self, u: float, v: float, aspect: float) -> tuple[np.ndarray, np.ndarray]:
+        """Eye and unit direction through the window point ``(u, v)`` in [0, 1]², v up."""
+        forward, right, up = self.basis()
+        h = math.tan(math.radians(self.fov) / 2)
+        d = forward + (2 * u - 1) * h * aspect * right + (2 * v - 1) * h * up
+        return self.eye(), _unit(d)
+
+    def project(self, point, width: int, height: int) -> tuple[float, float]:
+        """Pixel ``(column, row)`` of a world point, row 0 at the top (as X and xdotool count)."""
+        forward, right, up = self.basis()
+        rel = np.asarray(point, dtype=np.float64) - self.eye()
+        depth = rel @ forward
+        h = math.tan(math.radians(self.fov) / 2)
+        x = (rel @ right) / (depth * h * width / height)
+        y = (rel @ up) / (depth * h)
+        return (x + 1) / 2 * width, (1 - y) / 2 * height
+
+    def plane_point(self, u: float, v: float, aspect: float, through) -> np.ndarray:
+        """Where the ray through ``(u, v)`` meets the plane facing the camera through ``through``."""
+        eye, d = self.ray(u, v, aspect)
+        forward = self.basis()[0]
+        s = (np.asarray(through, dtype=np.float64) - eye) @ forward / (d @ forward)
+        return eye + s * d
+
+    def apply(self, camera) -> None:
+        """Pose a ``ti.ui.Camera``."""
+        camera.position(*self.eye())
+        camera.lookat(*self.target)
+        camera.up(*WORLD_UP)
+        camera.fov(self.fov)

@@ -1,0 +1,348 @@
+"""The interactive window: camera, control panel, grabbing and pinning with the mouse."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import taichi as ti
+
+from ..runtime import BackendError
+from .camera import OrbitCamera
+from .render import BACKGROUND, DrawOptions, SceneRenderer, scene_bounds
+from .video import _window, image_from_buffer
+
+__all__ = ["ViewerWindow", "DisplayError", "CONTROLS"]
+
+PANEL_WIDTH = 0.30  # fraction of the window on the right that belongs to the panel
+
+#: shown in the panel and the README
+CONTROLS = (
+    ("left drag", "grab the particle under the mouse and drag it"),
+    ("right drag", "orbit the camera (shift + right drag or middle drag: pan)"),
+    ("w / s", "zoom in / out; arrow keys orbit, shift + arrows pan"),
+    ("space", "pause / resume"),
+    ("n", "single step (one frame) while paused"),
+    ("r", "reset the scene"),
+    ("i", "next integrator (live, the cloth keeps moving)"),
+    ("p", "pin / unpin the particle under the mouse"),
+    ("g", "wind on / off"),
+    ("1 2 3 4", "cloth / particles / springs / wireframe"),
+    ("c", "reset the camera"),
+    ("esc", "quit"),
+)
+
+
+class DisplayError(BackendError):
+    """No display to open a window on."""
+
+
+def check_display() -> None:
+    """Raise :class:`DisplayError` if there is no X or Wayland display to open a window on."""
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise DisplayError("no display found (DISPLAY is not set), so the viewer cannot open a window; "
+                           "use 'cloth-sandbox render' to make a video instead, or run under a virtual "
+                           "display (xvfb-run cloth-sandbox view ...)")
+
+
+class ViewerWindow:
+    """A GGUI window that shows the simulation and lets the user play with it.
+
+    Args:
+        size: ``(width, height)`` in pixels.
+        fps: display rate; the simulation advances ``1 / fps`` s per frame.
+        state_dump: write the state as JSON here on exit and on ``SIGUSR1``
+            (for tests and scripts).
+        screenshot: save the last frame as PNG here on exit.
+        quit_after: close the window once the simulated time reaches this [s].
+        paused: start paused.
+    """
+
+    def __init__(self, size=(1280, 720), fps: float = 60.0, state_dump: str | Path | None = None,
+                 screenshot: str | Path | None = None, quit_after: float | None = None, paused: bool = False):
+        self.size = (int(size[0]), int(size[1]))
+        self.fps = fps
+        self.state_dump = Path(state_dump) if state_dump else None
+        self.screenshot = Path(screenshot) if screenshot else None
+        self.quit_after = quit_after
+        self.start_paused = paused
+        self.options = DrawOptions()
+        self.show_panel = True
+        self._quit = False
+        self._dump_requested = False
+        self._dumps = 0
+        self._last_cursor = None
+        self._hover: int | None = None
+        self._message = ""
+        self._frame_clock: list[float] = []
+        self._stats = {"energy": None, "residual": None}
+
+    # -- backend protocol ---------------------------------------------------------
+
+    def open(self, runner) -> None:
+        check_display()
+        sim = runner.simulation
+        self.runner = runner
+        runner.paused = self.start_paused
+        self.window = _window(f"cloth-sandbox: {sim.scene.name or 'scene'}", self.size, show=True, fps=self.fps)
+        self.canvas = self.window.get_canvas()
+        self.scene = self.window.get_scene()
+        self.ti_camera = ti.ui.Camera()
+        self.home = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
+        self.camera = OrbitCamera(**vars(self.home))
+        self.renderer = SceneRenderer(sim)
+        self.wind_speed_max = max(3.0 * sim.wind.speed, 10.0)
+        self.dt_range = (sim.scene.dt * 0.1, sim.scene.dt * 4.0)
+        if self.state_dump is not None and hasattr(signal, "SIGUSR1"):
+            signal.signal(signal.SIGUSR1, self._on_dump_signal)
+
+    def is_open(self) -> bool:
+        return self.window.running and not self._quit
+
+    def show(self, runner) -> None:
+        self._handle_events(runner)
+        self._handle_mouse(runner)
+        self._handle_held_keys()
+        self.camera.apply(self.ti_camera)
+        self.scene.set_camera(self.ti_camera)
+        self.renderer.update()
+        marker = None
+        if runner.interaction.grabbed is not None:
+            marker = runner.interaction.target
+        elif self._hover is not None:
+            marker = runner.interaction.position(self._hover)
+        self.renderer.draw(self.scene, self.options, self.camera.eye(), marker)
+        self.canvas.set_background_color(BACKGROUND)
+        self.canvas.scene(self.scene)
+        if self.show_panel:
+            self._panel(runner)
+        if self.quit_after is not None and runner.simulation.time >= self.quit_after:
+            self._quit = True
+        if self._quit and self.screenshot is not None:
+            self._save_screenshot()
+        if self._dump_requested:
+            self._dump_requested = False
+            self.write_state(runner)
+        self.window.show()
+        self._frame_clock.append(time.perf_counter())
+        del self._frame_clock[:-30]
+
+    def diverged(self, runner, error) -> bool:
+        self._message = str(error)
+        return True
+
+    def close(self, runner, completed: bool) -> None:
+        if hasattr(self, "window"):
+            self.write_state(runner)
+            self.window.destroy()
+
+    # -- input ----------------------------------------------------------------------
+
+    def _cursor(self) -> tuple[float, float]:
+        u, v = self.window.get_cursor_pos()
+        return float(u), float(v)
+
+    def _aspect(self) -> float:
+        w, h = self.window.get_window_shape()
+        return w / max(h, 1)
+
+    def _over_panel(self, u: float, v: float) -> bool:
+        return self.show_panel and u > 1.0 - PANEL_WIDTH
+
+    def _under_mouse(self, runner) -> int | None:
+        u, v = self._cursor()
+        if not (0.0 <= u <= 1.0 and 0.0 <= v <= 1.0) or self._over_panel(u, v):
+            return None
+        origin, direction = self.camera.ray(u, v, self._aspect())
+        return runner.interaction.pick(origin, direction)
+
+    def _handle_events(self, runner) -> None:
+        interaction = runner.interaction
+        for event in self.window.get_events():
+            key = event.key
+            if event.type == ti.ui.RELEASE:
+                if key == ti.ui.LMB:
+                    interaction.release()
+                continue
+            if key == ti.ui.LMB:
+                u, v = self._cursor()
+                if not self._over_panel(u, v):
+                    p = self._under_mouse(runner)
+                    if p is not None:
+                        interaction.grab(p)
+            elif key == ti.ui.SPACE:
+                runner.toggle_pause()
+            elif key == "n":
+                runner.request_step()
+            elif key == "r":
+                runner.reset()
+                self._message = ""
+            elif key == "i":
+                self._next_integrator(runner)
+            elif key == "p":
+                p = interaction.grabbed if interaction.grabbed is not None else self._under_mouse(runner)
+                if p is not None:
+                    interaction.toggle_pin(p)
+            elif key == "g":
+                runner.simulation.wind.enabled = not runner.simulation.wind.enabled
+            elif key in ("1", "2", "3", "4"):
+                name = ("mesh", "particles", "springs", "wireframe")[int(key) - 1]
+                setattr(self.options, name, not getattr(self.options, name))
+            elif key == "c":
+                self.camera = OrbitCamera(**vars(self.home))
+            elif key == "h":
+                self.show_panel = not self.show_panel
+            elif key == ti.ui.ESCAPE:
+                self._quit = True
+
+    def _handle_mouse(self, runner) -> None:
+        window, interaction = self.window, runner.interaction
+        u, v = self._cursor()
+        last, self._last_cursor = self._last_cursor, (u, v)
+        if interaction.grabbed is not None:
+            if not window.is_pressed(ti.ui.LMB):  # the release happened outside the window
+                interaction.release()
+            else:
+                goal = self.camera.plane_point(u, v, self._aspect(), interaction.target)
+                interaction.drag_to(goal)
+            self._hover = None
+            return
+        if last is not None and not self._over_panel(*last):
+            du, dv = u - last[0], v - last[1]
+            panning = window.is_pressed(ti.ui.MMB) or (window.is_pressed(ti.ui.RMB)
+                                                       and window.is_pressed(ti.ui.SHIFT))
+            if panning:
+                self.camera.pan(du * self._aspect(), dv)
+            elif window.is_pressed(ti.ui.RMB):
+                self.camera.orbit(-math.pi * du, -math.pi * dv)
+        self._hover = self._under_mouse(runner)
+
+    def _handle_held_keys(self) -> None:
+        window, cam = self.window, self.camera
+        step = 1.5 / max(self.fps, 1.0)  # rad (or view heights) per frame while a key is held
+        shift = window.is_pressed(ti.ui.SHIFT)
+        dx = (window.is_pressed(ti.ui.RIGHT) - window.is_pressed(ti.ui.LEFT)) * step
+        dy = (window.is_pressed(ti.ui.UP) - window.is_pressed(ti.ui.DOWN)) * step
+        if shift:
+            cam.pan(-dx * 0.3, -dy * 0.3)
+        else:
+            cam.orbit(-dx, dy)
+        if window.is_pressed("w"):
+            cam.zoom(1.0 - step)
+        if window.is_pressed("s"):
+            cam.zoom(1.0 + step)
+
+    def _next_integrator(self, runner) -> None:
+        import sandbox
+
+        names = sandbox.integrators()
+        current = runner.simulation.integrator_name
+        following = names[(names.index(current) + 1) % len(names)] if current in names else names[0]
+        try:
+            runner.set_integrator(following)
+            self._message = ""
+        except Exception as exc:  # a broken third-party plugin must not close the window
+            self._message = f"cannot switch to '{following}': {exc}"
+
+    # -- panel ----------------------------------------------------------------------
+
+    def _panel(self, runner) -> None:
+        sim, interaction = runner.simulation, runner.interaction
+        gui = self.window.get_gui()
+        if runner.frame % 6 == 0:
+            self._stats["energy"] = sim.energy()["total"]
+            residual = getattr(sim, "residual", None)
+            self._stats["residual"] = residual() if callable(residual) else None
+        with gui.sub_window("cloth-sandbox", 1.0 - PANEL_WIDTH, 0.0, PANEL_WIDTH, 1.0) as w:
+            clock = self._frame_clock
+            fps = (len(clock) - 1) / (clock[-1] - clock[0]) if len(clock) > 2 and clock[-1] > clock[0] else 0.0
+            w.text(f"{sim.scene.name or 'scene'}   t = {sim.time:.3f} s   {fps:.0f} fps")
+            w.text(f"{runner.substeps} substeps/frame   dt = {sim.dt * 1e3:.3g} ms")
+            w.text(f"integrator: {sim.integrator_name}")
+            energy = self._stats["energy"]
+            w.text(f"energy: {energy:.5g} J" if energy is not None else "energy: -")
+            if self._stats["residual"] is not None:
+                w.text(f"constraint residual: {self._stats['residual']:.3g} m")
+            if runner.behind and not runner.paused:
+                w.text(f"can't keep up: running at {runner.realtime_ratio:.2f}x real time", color=(1.0, 0.5, 0.2))
+            if self._message:
+                w.text(self._message, color=(1.0, 0.35, 0.35))
+            if runner.paused:
+                w.text("paused", color=(1.0, 0.85, 0.3))
+            if w.button("resume (space)" if runner.paused else "pause (space)"):
+                runner.toggle_pause()
+            if w.button("single step (n)"):
+                runner.request_step()
+            if w.button("reset (r)"):
+                runner.reset()
+                self._message = ""
+            if w.button("next integrator (i)"):
+                self._next_integrator(runner)
+            dt_ms = w.slider_float("dt [ms]", sim.dt * 1e3, self.dt_range[0] * 1e3, self.dt_range[1] * 1e3)
+            if abs(dt_ms * 1e-3 - sim.dt) > 1e-12:
+                runner.set_dt(dt_ms * 1e-3)
+            ks = w.slider_float("stiffness x", interaction.ks_scale, 0.05, 3.0)
+            kd = w.slider_float("damping x", interaction.kd_scale, 0.0, 5.0)
+            if ks != interaction.ks_scale or kd != interaction.kd_scale:
+                interaction.scale_springs(ks, kd)
+            sim.system.drag = w.slider_float("drag [N s/m]", sim.system.drag, 0.0, 1.0)
+            wind = sim.wind
+            wind.enabled = w.checkbox("wind (g)", wind.enabled)
+            wind.speed = w.slider_float("wind [m/s]", wind.speed, 0.0, self.wind_speed_max)
+            relaxation = getattr(sim, "relaxation", None)
+            if relaxation is not None and hasattr(relaxation, "iterations"):
+                relaxation.iterations = w.slider_int("relaxation iterations", relaxation.iterations, 1, 100)
+            opts = self.options
+            opts.mesh = w.checkbox("cloth (1)", opts.mesh)
+            opts.checker = w.checkbox("checker", opts.checker)
+            opts.particles = w.checkbox("particles (2)", opts.particles)
+            opts.springs = w.checkbox("springs (3)", opts.springs)
+            opts.wireframe = w.checkbox("wireframe (4)", opts.wireframe)
+            opts.pins = w.checkbox("pins", opts.pins)
+            for keys, what in CONTROLS:
+                w.text(f"{keys:>10}  {what}")
+
+    # -- state for tests --------------------------------------------------------------
+
+    def _on_dump_signal(self, signum, frame) -> None:
+        self._dump_requested = True
+
+    def _save_screenshot(self) -> None:
+        import imageio.v3 as iio
+
+        iio.imwrite(self.screenshot, image_from_buffer(self.window.get_image_buffer_as_numpy()))
+
+    def write_state(self, runner) -> None:
+        """Write the state as JSON to ``state_dump`` (atomically: a reader never sees half a file)."""
+        if self.state_dump is None:
+            return
+        sim, interaction = runner.simulation, runner.interaction
+        self._dumps += 1
+        inv_mass = sim.system.inv_mass.to_numpy()
+        state = {
+            "seq": self._dumps,
+            "frame": runner.frame,
+            "time": sim.time,
+            "paused": runner.paused,
+            "integrator": sim.integrator_name,
+            "dt": sim.dt,
+            "substeps": runner.substeps,
+            "grabbed": interaction.grabbed,
+            "target": None if interaction.target is None else interaction.target.tolist(),
+            "hover": self._hover,
+            "pinned": np.flatnonzero(inv_mass == 0).tolist(),
+            "positions": sim.positions().tolist(),
+            "wind": {"enabled": sim.wind.enabled, "speed": sim.wind.speed},
+            "message": self._message,
+            "window": list(self.window.get_window_shape()),
+            "camera": {"eye": self.camera.eye().tolist(), "target": self.camera.target.tolist(),
+                       "fov": self.camera.fov},
+        }
+        temp = self.state_dump.with_name(self.state_dump.name + ".tmp")
+        temp.write_text(json.dumps(state))
+        os.replace(temp, self.state_dump)
