@@ -69,6 +69,7 @@ class ParticleSystem:
         self.strain = ti.field(ti.i32, s)
         self.family = ti.field(ti.i32, s)
         self.spring_force = ti.Vector.field(3, fp, s)
+        self._sum3 = ti.Vector.field(3, fp, ())
         # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1
         self.adj_start = ti.field(ti.i32, n + 1)
         self.adj_spring = ti.field(ti.i32, max(2 * self.n_springs, 1))
@@ -130,7 +131,9 @@ class ParticleSystem:
             self.spring_force[s] = (k * (length - self.rest_length[s]) + self.kd[s] * (v[j] - v[i]).dot(r)) * r
 
     @ti.kernel
-    def _gather(self, v: ti.template(), a: ti.template(), gravity: ti.types.vector(3, float), drag: float):
+    def _gather(self, v: ti.template(), a: ti.template(), gx: float, gy: float, gz: float, drag: float):
+        # vector-typed kernel arguments would freeze their precision at import, so gravity is 3 scalars
+        gravity = ti.Vector([gx, gy, gz])
         for p in a:
             f = -drag * v[p]
             for k in range(self.adj_start[p], self.adj_start[p + 1]):
@@ -149,7 +152,7 @@ class ParticleSystem:
         """
         if self.n_springs:
             self._spring_forces(x, v, self.n_springs)
-        self._gather(v, a, ti.Vector(self.gravity), self.drag)
+        self._gather(v, a, *self.gravity, self.drag)
         if self.force_terms:
             t = self.time if t is None else t
             for term in self.force_terms:
@@ -165,7 +168,8 @@ class ParticleSystem:
         return e
 
     @ti.kernel
-    def _potential_gravity(self, gravity: ti.types.vector(3, float)) -> float:
+    def _potential_gravity(self, gx: float, gy: float, gz: float) -> float:
+        gravity = ti.Vector([gx, gy, gz])
         e = 0.0
         for p in self.x:
             e -= self.mass[p] * gravity.dot(self.x[p])
@@ -184,23 +188,23 @@ class ParticleSystem:
         return e
 
     @ti.kernel
-    def _momentum(self) -> ti.types.vector(3, float):
-        p = ti.Vector.zero(self.dtype, 3)
+    def _momentum(self):
+        self._sum3[None] = ti.Vector.zero(self.dtype, 3)
         for q in self.v:
-            p += self.mass[q] * self.v[q]
-        return p
+            self._sum3[None] += self.mass[q] * self.v[q]
 
     def energy(self) -> dict[str, float]:
         """Kinetic, gravitational and spring energy and their total [J]."""
         kinetic = float(self._kinetic())
-        gravity = float(self._potential_gravity(ti.Vector(self.gravity)))
+        gravity = float(self._potential_gravity(*self.gravity))
         spring = float(self._potential_springs(self.n_springs)) if self.n_springs else 0.0
         return {"kinetic": kinetic, "gravity": gravity, "spring": spring,
                 "total": kinetic + gravity + spring}
 
     def momentum(self) -> np.ndarray:
         """Total linear momentum [kg m/s]."""
-        return np.array(self._momentum().to_numpy(), dtype=np.float64)
+        self._momentum()
+        return self._sum3.to_numpy().astype(np.float64)
 
     @ti.kernel
     def _count_nonfinite(self) -> ti.i32:

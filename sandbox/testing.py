@@ -1,0 +1,89 @@
+"""Reusable physics checks for integrator authors (and the built-in test suite).
+
+Every function builds a small scene with a known analytic solution, runs a
+registered integrator on it and returns the measured number, so a plugin's
+own tests read like ``assert measure_order("ralston") == pytest.approx(2, abs=0.2)``.
+All checks run in f64 unless told otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .simulation import Simulation
+
+__all__ = ["oscillator_scene", "oscillator_error", "measure_order", "energy_extremes",
+           "free_fall_error", "OSCILLATOR_REST_LENGTH"]
+
+#: a long rest length keeps the one-spring oscillator linear (see PHYSICS.md)
+OSCILLATOR_REST_LENGTH = 100.0
+
+
+def oscillator_scene(ks: float = 4.0, mass: float = 1.0, amplitude: float = 1.0, dt: float = 1e-3,
+                     velocity: float = 0.0) -> dict:
+    """One free particle on a spring to a pinned anchor, no gravity, no damping.
+
+    The particle moves on the x axis, so ``x(t) - l0 = A cos(w t) + v0/w sin(w t)`` with
+    ``w = sqrt(ks / m)`` exactly.
+    """
+    l0 = OSCILLATOR_REST_LENGTH
+    return {
+        "dt": dt, "gravity": [0.0, 0.0, 0.0],
+        "bodies": [{"type": "particles",
+                    "particles": [{"position": [0.0, 0.0, 0.0], "pinned": True},
+                                  {"position": [l0 + amplitude, 0.0, 0.0], "velocity": [velocity, 0.0, 0.0],
+                                   "mass": mass}],
+                    "springs": [{"i": 0, "j": 1, "ks": ks, "rest_length": l0}]}],
+    }
+
+
+def oscillator_error(integrator, dt: float, t_end: float = 1.0, ks: float = 4.0, mass: float = 1.0,
+                     arch: str = "cpu", precision: str = "f64") -> float:
+    """Absolute position error of the oscillator at ``t_end`` [m]."""
+    steps = round(t_end / dt)
+    sim = Simulation(oscillator_scene(ks, mass, dt=dt), arch=arch, precision=precision, integrator=integrator)
+    sim.step(steps)
+    w = math.sqrt(ks / mass)
+    exact = math.cos(w * steps * dt)
+    return abs(sim.positions()[1, 0] - OSCILLATOR_REST_LENGTH - exact)
+
+
+def measure_order(integrator, dt: float = 0.02, t_end: float = 1.0, halvings: int = 2) -> float:
+    """Observed order of convergence: log2 of the error ratio under step halving (median)."""
+    errors = [oscillator_error(integrator, dt / 2 ** k, t_end) for k in range(halvings + 1)]
+    ratios = [math.log2(errors[k] / errors[k + 1]) for k in range(halvings)]
+    return float(np.median(ratios))
+
+
+def energy_extremes(integrator, w_dt: float, steps: int, ks: float = 4.0,
+                    precision: str = "f64", chunk: int = 100) -> tuple[float, float]:
+    """Min and max of ``E(t) / E(0)`` on the oscillator at ``w dt`` over ``steps`` steps."""
+    w = math.sqrt(ks)
+    sim = Simulation(oscillator_scene(ks, dt=w_dt / w), precision=precision, integrator=integrator)
+    sim.check_interval = 10 ** 9  # the point is to watch energy, not to stop on growth
+    e0 = sim.energy()["total"]
+    lo = hi = 1.0
+    for _ in range(steps // chunk):
+        sim.step(chunk)
+        e = sim.energy()["total"] / e0
+        if not math.isfinite(e):
+            return lo, math.inf
+        lo, hi = min(lo, e), max(hi, e)
+    return lo, hi
+
+
+def free_fall_error(integrator, dt: float = 0.01, steps: int = 100, precision: str = "f64") -> float:
+    """Largest position error against ``x0 + v0 t + g t^2 / 2`` for a thrown particle [m]."""
+    g = np.array([0.0, -9.81, 0.0])
+    x0, v0 = np.array([0.5, 2.0, -1.0]), np.array([1.0, 3.0, 0.5])
+    scene = {"dt": dt, "gravity": g.tolist(),
+             "bodies": [{"type": "particles", "particles": [{"position": x0.tolist(), "velocity": v0.tolist()}]}]}
+    sim = Simulation(scene, precision=precision, integrator=integrator)
+    worst = 0.0
+    for k in range(1, steps + 1):
+        sim.step()
+        t = k * dt
+        worst = max(worst, float(np.abs(sim.positions()[0] - (x0 + v0 * t + 0.5 * g * t * t)).max()))
+    return worst

@@ -1,0 +1,158 @@
+"""Every registered integrator against the analytic facts of PHYSICS.md."""
+
+import math
+
+import numpy as np
+import pytest
+
+import sandbox
+from sandbox.testing import (OSCILLATOR_REST_LENGTH, energy_extremes, free_fall_error, measure_order,
+                             oscillator_scene)
+
+EXPECTED_ORDER = {"explicit_euler": 1, "symplectic_euler": 1, "midpoint": 2, "rk2": 2,
+                  "verlet": 2, "velocity_verlet": 2, "rk4": 4}
+
+
+def test_builtins_are_registered():
+    assert set(EXPECTED_ORDER) <= set(sandbox.integrators())
+
+
+def test_declared_order_matches_the_textbook(integrator):
+    cls = sandbox.integrator_class(integrator)
+    if integrator in EXPECTED_ORDER:
+        assert cls.order == EXPECTED_ORDER[integrator]
+
+
+def test_convergence_order_by_step_halving(integrator):
+    order = sandbox.integrator_class(integrator).order
+    measured = measure_order(integrator, dt=0.02 if order < 4 else 0.04)
+    # error ratio ~2 (first order), ~4 (second), ~16 (fourth) per halving
+    assert measured == pytest.approx(order, abs=0.25)
+
+
+def test_oscillator_period(integrator):
+    ks, m = 4.0, 1.0
+    period = 2 * math.pi * math.sqrt(m / ks)
+    dt = 1e-3
+    sim = sandbox.Simulation(oscillator_scene(ks, m, dt=dt), precision="f64", integrator=integrator)
+    crossings, prev, t_prev = [], OSCILLATOR_REST_LENGTH + 1.0, 0.0
+    while sim.time < 3.2 * period:
+        sim.step()
+        x = sim.positions()[1, 0] - OSCILLATOR_REST_LENGTH
+        if prev < 0 <= x:  # upward zero crossing, interpolated
+            crossings.append(t_prev + dt * (-prev) / (x - prev))
+        prev, t_prev = x, sim.time
+    measured = np.diff(crossings).mean()
+    assert measured == pytest.approx(period, rel=2e-3)
+
+
+@pytest.mark.parametrize("w_dt", [0.05, 0.2])
+def test_explicit_euler_energy_factor(w_dt):
+    ks = 4.0
+    sim = sandbox.Simulation(oscillator_scene(ks, dt=w_dt / 2.0), precision="f64", integrator="explicit_euler")
+    sim.check_interval = 10 ** 9
+    e = [sim.energy()["total"]]
+    for _ in range(20):
+        sim.step()
+        e.append(sim.energy()["total"])
+    factors = np.array(e[1:]) / np.array(e[:-1])
+    np.testing.assert_allclose(factors, 1 + w_dt ** 2, rtol=1e-10)
+
+
+@pytest.mark.parametrize("name", ["symplectic_euler", "verlet", "velocity_verlet"])
+def test_symplectic_energy_bounded_over_1e5_steps(name):
+    lo, hi = energy_extremes(name, w_dt=0.1, steps=100_000)
+    # the modified energy oscillates by O(w dt); no drift over 1e5 steps
+    assert 0.9 < lo <= 1.0 <= hi < 1.1
+
+
+def test_explicit_euler_energy_is_not_bounded():
+    # 500 steps keep the amplitude (x 12) well inside the linear range of the oscillator
+    lo, hi = energy_extremes("explicit_euler", w_dt=0.1, steps=500)
+    assert hi == pytest.approx((1 + 0.01) ** 500, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", ["symplectic_euler", "verlet", "velocity_verlet"])
+@pytest.mark.parametrize("w_dt,stable", [(1.9, True), (2.1, False)])
+def test_symplectic_stability_limit(name, w_dt, stable):
+    lo, hi = energy_extremes(name, w_dt=w_dt, steps=2000, chunk=10)
+    if stable:
+        assert hi < 50
+    else:
+        assert hi > 1e6
+
+
+@pytest.mark.parametrize("w_dt,stable", [(2.7, True), (2.9, False)])
+def test_rk4_stability_limit(w_dt, stable):
+    lo, hi = energy_extremes("rk4", w_dt=w_dt, steps=1000, chunk=10)
+    if stable:
+        assert hi <= 1.0 + 1e-12 and lo < 1.0  # slowly damped inside |w dt| < 2.83
+    else:
+        assert hi > 1e3
+
+
+def two_body_scene(dt=1e-3, kd=0.3):
+    return {"dt": dt, "gravity": [0, 0, 0], "bodies": [{"type": "particles", "particles": [
+        {"position": [0, 0, 0], "velocity": [0.3, -0.2, 0.1], "mass": 1.0},
+        {"position": [1.2, 0.3, -0.1], "velocity": [-0.5, 0.4, 0.2], "mass": 3.0}],
+        "springs": [{"i": 0, "j": 1, "ks": 50.0, "kd": kd, "rest_length": 1.0}]}]}
+
+
+def test_momentum_conserved_to_round_off(integrator):
+    sim = sandbox.Simulation(two_body_scene(), precision="f64", integrator=integrator)
+    p0 = sim.momentum()
+    np.testing.assert_allclose(p0, [0.3 - 1.5, -0.2 + 1.2, 0.1 + 0.6], atol=1e-14)
+    sim.step(2000)
+    assert sim.velocities().std() > 0.05  # the spring did exchange momentum
+    np.testing.assert_allclose(sim.momentum(), p0, atol=1e-12)
+
+
+def test_free_fall_is_exact_for_second_order_schemes(integrator):
+    if sandbox.integrator_class(integrator).order < 2:
+        # first order: error O(dt) — check it is there and of the right size
+        err = free_fall_error(integrator)
+        assert 0.5 * 9.81 * 0.01 * 1.0 * 0.5 < err < 2 * 9.81 * 0.01 * 1.0
+    else:
+        assert free_fall_error(integrator) < 1e-12
+
+
+def test_linear_drag_decay(integrator):
+    c, m, v0 = 0.5, 2.0, 3.0
+    scene = {"dt": 1e-3, "gravity": [0, 0, 0], "drag": c,
+             "bodies": [{"type": "particles", "particles": [{"position": [0, 0, 0], "velocity": [v0, 0, 0], "mass": m}]}]}
+    sim = sandbox.Simulation(scene, precision="f64", integrator=integrator)
+    sim.step(1000)
+    tol = 1e-3 if sandbox.integrator_class(integrator).order == 1 else 1e-6
+    assert sim.velocities()[0, 0] == pytest.approx(v0 * math.exp(-c / m * 1.0), rel=tol)
+    assert sim.positions()[0, 0] == pytest.approx(v0 * m / c * (1 - math.exp(-c / m)), rel=tol)
+
+
+def test_set_integrator_mid_run_keeps_state_and_stays_accurate():
+    sim = sandbox.Simulation(oscillator_scene(dt=1e-3), precision="f64", integrator="rk4")
+    sim.step(500)
+    x, v, t = sim.positions(), sim.velocities(), sim.time
+    sim.set_integrator("verlet")
+    assert sim.integrator_name == "verlet"
+    np.testing.assert_array_equal(sim.positions(), x)
+    np.testing.assert_array_equal(sim.velocities(), v)
+    assert sim.time == t
+    sim.step(500)
+    sim.set_integrator("midpoint")
+    sim.step(1000)
+    assert sim.time == pytest.approx(2.0)
+    assert sim.positions()[1, 0] - OSCILLATOR_REST_LENGTH == pytest.approx(math.cos(4.0), abs=1e-5)
+
+
+def test_reset_restores_initial_state():
+    sim = sandbox.Simulation(two_body_scene(), precision="f64", integrator="verlet")
+    x0 = sim.positions()
+    sim.step(100)
+    assert not np.array_equal(sim.positions(), x0)
+    sim.reset()
+    assert sim.time == 0.0
+    np.testing.assert_array_equal(sim.positions(), x0)
+    sim.step(100)
+    after_reset = sim.positions()
+    fresh = sandbox.Simulation(two_body_scene(), precision="f64", integrator="verlet")
+    fresh.step(100)
+    np.testing.assert_array_equal(after_reset, fresh.positions())
