@@ -1,24 +1,251 @@
-"""The ``cloth-sandbox`` command line."""
+"""The ``cloth-sandbox`` command line: view, render, validate, plugins.
+
+Exit codes: 0 success, 2 a bad scene or usage, 3 the simulation diverged,
+4 an output, encoder or display failure, 130 interrupted. User errors print
+a message, never a traceback.
+"""
 
 import argparse
+import signal
 import sys
+import warnings
+from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser", "default_scene", "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_OUTPUT",
+           "EXIT_INTERRUPTED"]
+
+EXIT_OK, EXIT_USAGE, EXIT_DIVERGED, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
+
+
+def default_scene() -> Path:
+    """The built-in cape scene, shipped inside the package (a copy of ``scenes/cape.yaml``)."""
+    return Path(__file__).parent / "data" / "cape.yaml"
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(p) for p in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x720, got '{text}'") from None
+    if w < 16 or h < 16 or w > 8192 or h > 8192:
+        raise argparse.ArgumentTypeError(f"the size must be between 16 and 8192 pixels per side, got {text}")
+    return w, h
+
+
+def _positive(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+        if not value > 0 or value != value or value == float("inf"):
+            raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'")
+        return value
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .runtime import ARCHS, PRECISIONS
+
     parser = argparse.ArgumentParser(
         prog="cloth-sandbox",
-        description="A Taichi mass-spring cloth sandbox with plugin integrators.")
+        description="A Taichi mass-spring cloth sandbox with plugin integrators. One scene file drives "
+                    "the interactive viewer and the headless video export.",
+        epilog="Exit codes: 0 ok, 2 bad scene or usage, 3 the simulation diverged, 4 output/encoder/display "
+               "failure, 130 interrupted.")
     parser.add_argument("--version", action="version", version="cloth-sandbox 0.1.0")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    overrides = argparse.ArgumentParser(add_help=False)
+    overrides.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                           help="override a scene value before validation, e.g. --set dt=0.0005 or "
+                                "--set bodies.0.springs.structural.ks=800 (repeatable; values are YAML)")
+    running = argparse.ArgumentParser(add_help=False)
+    running.add_argument("scene", nargs="?", type=Path,
+                         help="scene file (YAML); default: the built-in cape scene")
+    running.add_argument("--integrator", metavar="NAME",
+                         help="integrator id, 'module:Class' or './file.py:Class' (see 'plugins')")
+    running.add_argument("--dt", type=_positive(float), metavar="DT", help="time step [s] instead of the scene's")
+    running.add_argument("--arch", choices=ARCHS, default="cpu",
+                         help="Taichi backend for the simulation (default: cpu; gpu picks CUDA, Vulkan or "
+                              "Metal and falls back to the CPU)")
+    running.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
+
+    view = sub.add_parser("view", parents=[running, overrides], help="open the interactive viewer",
+                          description="Open the interactive GGUI viewer (needs a display and a Vulkan driver). "
+                                      "Left drag grabs the cloth, right drag orbits, space pauses, r resets, "
+                                      "i switches the integrator, p pins; the panel lists every control.")
+    view.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH", help="window size (1280x720)")
+    view.add_argument("--fps", type=_positive(float), default=60.0, help="display frames per second (60)")
+    view.add_argument("--paused", action="store_true", help="start paused")
+    view.add_argument("--state-dump", type=Path, metavar="FILE",
+                      help="write the viewer's state as JSON here on exit and on SIGUSR1 (for scripts/tests)")
+    view.add_argument("--screenshot", type=Path, metavar="FILE.png", help="save the last frame as PNG on exit")
+    view.add_argument("--quit-after", type=_positive(float), metavar="SECONDS",
+                      help="close once the simulated time reaches SECONDS")
+    view.set_defaults(func=_view)
+
+    render = sub.add_parser("render", parents=[running, overrides], help="render a video headless",
+                            description="Render a scene headless to an H.264 MP4 (yuv420p, plays in browsers "
+                                        "and presentation software). Without a scene: the built-in cape to "
+                                        "cape.mp4.")
+    render.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
+                        help="output file (default: the scene's name + .mp4 in the current folder)")
+    render.add_argument("--duration", type=_positive(float), default=6.0, metavar="S",
+                        help="simulated seconds to render (6)")
+    render.add_argument("--fps", type=_positive(float), default=30.0, metavar="N", help="frames per second (30)")
+    render.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH",
+                        help="video size, rounded down to even numbers (1280x720)")
+    render.add_argument("--quiet", action="store_true", help="no progress bar")
+    render.add_argument("--no-caption", dest="caption", action="store_false",
+                        help="leave out the caption (scene, integrator, dt, time)")
+    render.add_argument("--frames", type=Path, metavar="DIR", help="write PNG frames to DIR instead of a video")
+    render.set_defaults(func=_render)
+
+    validate = sub.add_parser("validate", parents=[overrides], help="check scene files",
+                              description="Check scene files and print every problem with its position; "
+                                          "exit 2 if any scene has one.")
+    validate.add_argument("scenes", nargs="+", type=Path, metavar="SCENE")
+    validate.set_defaults(func=_validate)
+
+    plugins = sub.add_parser("plugins", help="list integrators and constraints",
+                             description="List the available integrators and constraints, with a one-line "
+                                         "description and where each comes from.")
+    plugins.set_defaults(func=_plugins)
     return parser
 
 
+# --------------------------------------------------------------------------- commands
+
+
+def _load(args):
+    from .scene import load_scene
+
+    overrides = list(args.overrides) + ([f"dt={args.dt!r}"] if args.dt is not None else [])
+    return load_scene(args.scene or default_scene(), overrides)
+
+
+def _simulation(args, scene):
+    from .simulation import Simulation
+
+    return Simulation(scene, arch=args.arch, precision=args.precision, integrator=args.integrator)
+
+
+def _view(args) -> int:
+    from .runner import Runner
+    from .viewer.window import ViewerWindow, check_display
+
+    scene = _load(args)
+    check_display()  # before compiling anything
+    sim = _simulation(args, scene)
+    window = ViewerWindow(size=args.size, fps=args.fps, state_dump=args.state_dump, screenshot=args.screenshot,
+                          quit_after=args.quit_after, paused=args.paused)
+    Runner(sim, window, fps=args.fps).run()
+    return EXIT_OK
+
+
+def _render(args) -> int:
+    from .runner import Runner
+    from .viewer.video import ViewerVideo
+
+    scene = _load(args)
+    output = args.output or Path(f"{scene.name or (args.scene.stem if args.scene else 'cape')}.mp4")
+    sim = _simulation(args, scene)
+    frames = max(1, round(args.duration * args.fps))
+    video = ViewerVideo(output, size=args.size, fps=args.fps, total_frames=frames, caption=args.caption,
+                        quiet=args.quiet, frames_dir=args.frames)
+    Runner(sim, video, fps=args.fps, frames=frames).run()
+    w, h = video.size
+    where = f"{video.frames_written} PNG frames to {args.frames}" if args.frames else f"{output}"
+    print(f"wrote {where} ({video.frames_written} frames, {w}x{h}, {frames / args.fps:g} s at {args.fps:g} fps)")
+    return EXIT_OK
+
+
+def _validate(args) -> int:
+    from .scene import SceneError, load_scene
+
+    status = EXIT_OK
+    for path in args.scenes:
+        try:
+            load_scene(path, args.overrides)
+        except SceneError as exc:
+            status = EXIT_USAGE
+            for issue in exc.issues:
+                print(issue if issue.file else f"{path}: {issue}")
+        else:
+            print(f"{path}: ok")
+    return status
+
+
+def _plugins(args) -> int:
+    import sandbox
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        groups = [("integrators", sandbox.integrator_plugins()), ("constraints", sandbox.constraint_plugins())]
+    for title, infos in groups:
+        print(f"{title}:")
+        if not infos:
+            print("  (none)")
+        width = max((len(i.name) for i in infos), default=0)
+        for info in infos:
+            print(f"  {info.name:<{width}}  {info.description}  [{info.origin}: {info.target}]")
+    for warning in caught:
+        print(f"warning: {warning.message}", file=sys.stderr)
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def _error(message: str) -> None:
+    print(f"cloth-sandbox: error: {message}", file=sys.stderr)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(argv=None) -> int:
+    """Run the command line; returns the exit code."""
     parser = build_parser()
-    parser.parse_args(argv)
-    parser.print_help()
-    return 0
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error (argparse printed it)
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    if args.command is None:
+        parser.print_help()
+        return EXIT_USAGE
+
+    from .plugins import PluginError
+    from .runtime import BackendError
+    from .scene import SceneError
+    from .simulation import Diverged
+    from .viewer.video import OutputError
+
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return args.func(args)
+    except SceneError as exc:
+        scene = getattr(args, "scene", None) or default_scene()
+        _error(f"the scene {scene} cannot be used:")
+        for issue in exc.issues:
+            print(f"  {issue}", file=sys.stderr)
+        return EXIT_USAGE
+    except PluginError as exc:
+        _error(str(exc))
+        return EXIT_USAGE
+    except Diverged as exc:
+        _error(f"{exc}. The render stopped; no video was written.")
+        return EXIT_DIVERGED
+    except (OutputError, BackendError) as exc:
+        _error(str(exc))
+        return EXIT_OUTPUT
+    except KeyboardInterrupt:
+        _error("interrupted" + ("; no video was written" if args.command == "render" else ""))
+        return EXIT_INTERRUPTED
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -413,11 +413,13 @@ def _semantic_issues(scene: Scene) -> list[tuple[tuple, str]]:
     return issues
 
 
-def load_scene(source: Scene | dict | str | Path) -> Scene:
+def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
     """Load and validate a scene.
 
     Args:
         source: a YAML file path, a dict of the same structure, or a ``Scene``.
+        overrides: ``"key.path=value"`` texts applied before validation
+            (see :mod:`sandbox.overrides`); not with a ``Scene``.
 
     Returns:
         The frozen, validated scene.
@@ -426,8 +428,10 @@ def load_scene(source: Scene | dict | str | Path) -> Scene:
         SceneError: listing every problem, each with its key path (and file,
             line and column when read from a file).
     """
-    if isinstance(source, Scene):
+    if isinstance(source, Scene) and not overrides:
         return source
+    if isinstance(source, Scene):
+        source = source.model_dump(exclude_unset=True)
     doc = None
     if isinstance(source, (str, Path)):
         try:
@@ -444,6 +448,10 @@ def load_scene(source: Scene | dict | str | Path) -> Scene:
         pos = doc.position(()) if doc else (None, None)
         raise SceneError([SceneIssue("", f"a scene must be a mapping of keys, found {type(data).__name__}",
                                      doc.file if doc else None, *pos)])
+    if overrides:
+        from .overrides import apply_overrides
+
+        data = apply_overrides(data, overrides)
     try:
         scene = Scene.model_validate(data)
     except ValidationError as exc:

@@ -37,9 +37,14 @@ class DrawOptions:
 
 
 def scene_bounds(simulation) -> tuple[np.ndarray, np.ndarray]:
-    """Axis-aligned bounds of the scene's initial particles [m]."""
+    """Axis-aligned bounds of the scene's initial particles [m], stretched downwards for what falls."""
     positions = simulation.system.arrays.positions
-    return positions.min(axis=0), positions.max(axis=0)
+    lo, hi = positions.min(axis=0), positions.max(axis=0)
+    g = np.asarray(simulation.scene.gravity, dtype=np.float64)
+    if np.linalg.norm(g) > 0:
+        drop = 0.35 * float(np.linalg.norm(hi - lo)) * g / np.linalg.norm(g)
+        lo, hi = np.minimum(lo, lo + drop), np.maximum(hi, hi + drop)
+    return lo, hi
 
 
 @ti.data_oriented

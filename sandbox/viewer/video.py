@@ -184,7 +184,8 @@ class ViewerVideo:
         if self.caption:
             gui = self.window.get_gui()
             w, h = self.size
-            with gui.sub_window(self.name, 0.01, 0.01, min(0.98, 300 / w), min(0.5, 70 / h)) as panel:
+            box_w, box_h = min(0.98, 290 / w), min(0.5, 66 / h)
+            with gui.sub_window(self.name, 0.01, 0.99 - box_h, box_w, box_h) as panel:
                 panel.text(f"{sim.integrator_name}   dt = {sim.dt:g} s")
                 panel.text(f"t = {sim.time:6.2f} s")
         return image_from_buffer(self.window.get_image_buffer_as_numpy())

@@ -56,8 +56,8 @@ class ViewerWindow:
     Args:
         size: ``(width, height)`` in pixels.
         fps: display rate; the simulation advances ``1 / fps`` s per frame.
-        state_dump: write the state as JSON here on exit and on ``SIGUSR1``
-            (for tests and scripts).
+        state_dump: write the state as JSON here after the first frame, on
+            ``SIGUSR1`` and on exit (for tests and scripts).
         screenshot: save the last frame as PNG here on exit.
         quit_after: close the window once the simulated time reaches this [s].
         paused: start paused.
@@ -100,6 +100,7 @@ class ViewerWindow:
         self.dt_range = (sim.scene.dt * 0.1, sim.scene.dt * 4.0)
         if self.state_dump is not None and hasattr(signal, "SIGUSR1"):
             signal.signal(signal.SIGUSR1, self._on_dump_signal)
+            self._dump_requested = True  # the first dump says the window is up and SIGUSR1 is safe
 
     def is_open(self) -> bool:
         return self.window.running and not self._quit
@@ -163,12 +164,10 @@ class ViewerWindow:
 
     def _handle_events(self, runner) -> None:
         interaction = runner.interaction
-        for event in self.window.get_events():
-            key = event.key
-            if event.type == ti.ui.RELEASE:
-                if key == ti.ui.LMB:
-                    interaction.release()
-                continue
+        # GGUI events carry no type: presses first, then releases (a quick click grabs and lets go)
+        presses = [e.key for e in self.window.get_events(ti.ui.PRESS)]
+        releases = [e.key for e in self.window.get_events(ti.ui.RELEASE)]
+        for key in presses:
             if key == ti.ui.LMB:
                 u, v = self._cursor()
                 if not self._over_panel(u, v):
@@ -199,6 +198,8 @@ class ViewerWindow:
                 self.show_panel = not self.show_panel
             elif key == ti.ui.ESCAPE:
                 self._quit = True
+        if ti.ui.LMB in releases:
+            interaction.release()
 
     def _handle_mouse(self, runner) -> None:
         window, interaction = self.window, runner.interaction

@@ -1,0 +1,203 @@
+"""The interactive viewer under Xvfb, driven with xdotool; state read back from --state-dump.
+
+Needs the system packages ``xvfb xdotool mesa-vulkan-drivers libvulkan1``;
+skipped when Xvfb or xdotool is missing. With no window manager the window
+sits at the screen's top-left corner, so window pixels are screen pixels.
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sandbox.scene import CameraSpec
+from sandbox.viewer.camera import OrbitCamera
+
+pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
+                                reason="needs Xvfb and xdotool")
+
+WIDTH, HEIGHT = 640, 480
+CAMERA = {"position": [0.0, 0.0, 3.0], "target": [0.0, 0.0, 0.0], "fov": 45.0}
+NX = NY = 8
+SCENE = f"""
+name: viewer-test
+dt: 0.001
+gravity: [0.0, 0.0, 0.0]
+integrator: symplectic_euler
+camera: {{position: {CAMERA["position"]}, target: {CAMERA["target"]}, fov: {CAMERA["fov"]}}}
+bodies:
+  - type: cloth
+    size: [1.0, 1.0]
+    resolution: [{NX}, {NY}]
+    mass: 0.5
+    springs:
+      structural: {{ks: 60.0, kd: 0.2}}
+      shear: {{ks: 15.0, kd: 0.05}}
+      bending: {{ks: 3.0, kd: 0.01}}
+    pins: [top_edge]
+"""
+
+
+def _free_display() -> int:
+    for n in range(90, 200):
+        if not Path(f"/tmp/.X11-unix/X{n}").exists() and not Path(f"/tmp/.X{n}-lock").exists():
+            return n
+    raise RuntimeError("no free X display number")
+
+
+@pytest.fixture(scope="module")
+def display():
+    n = _free_display()
+    xvfb = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for _ in range(100):
+        if Path(f"/tmp/.X11-unix/X{n}").exists():
+            break
+        time.sleep(0.05)
+    yield f":{n}"
+    xvfb.terminate()
+    xvfb.wait(10)
+
+
+class Viewer:
+    """A running ``cloth-sandbox view`` and the means to poke it."""
+
+    def __init__(self, display, tmp_path):
+        self.display = display
+        self.env = {**os.environ, "DISPLAY": display, "XDG_RUNTIME_DIR": os.environ.get("XDG_RUNTIME_DIR", "/tmp")}
+        scene = tmp_path / "viewer.yaml"
+        scene.write_text(SCENE)
+        self.dump = tmp_path / "state.json"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "sandbox", "view", str(scene), "--size", f"{WIDTH}x{HEIGHT}",
+             "--fps", "30", "--state-dump", str(self.dump)],
+            env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        self.seq = 0
+
+    def xdotool(self, *args):
+        subprocess.run(["xdotool", *map(str, args)], env=self.env, check=True, timeout=20)
+
+    def state(self, timeout=60.0) -> dict:
+        """Ask for a dump (SIGUSR1) and wait for it."""
+        deadline = time.monotonic() + timeout
+        self.proc.send_signal(signal.SIGUSR1)
+        while time.monotonic() < deadline:
+            assert self.proc.poll() is None, self.proc.stdout.read().decode()
+            if self.dump.exists():
+                state = json.loads(self.dump.read_text())
+                if state["seq"] > self.seq:
+                    self.seq = state["seq"]
+                    return state
+            time.sleep(0.05)
+        raise AssertionError("the viewer wrote no state dump")
+
+    def wait_for(self, condition, timeout=60.0) -> dict:
+        """Dump until ``condition(state)`` holds (keys reach the window at one of its next frames)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            state = self.state()
+            if condition(state):
+                return state
+            assert time.monotonic() < deadline, f"condition never held; last state: {state}"
+            time.sleep(0.1)
+
+    def wait_running(self, timeout=120.0) -> dict:
+        """The first dump with simulated time past zero (the window is up and stepping)."""
+        deadline = time.monotonic() + timeout
+        while not self.dump.exists():  # written after the first frame: SIGUSR1 is handled from then on
+            assert self.proc.poll() is None, self.proc.stdout.read().decode()
+            assert time.monotonic() < deadline, "the viewer did not start"
+            time.sleep(0.1)
+        while time.monotonic() < deadline:
+            state = self.state()
+            if state["time"] > 0:
+                return state
+            time.sleep(0.2)
+        raise AssertionError("the viewer does not advance time")
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(10)
+
+
+@pytest.fixture
+def viewer(display, tmp_path):
+    v = Viewer(display, tmp_path)
+    yield v
+    v.close()
+
+
+def _pixel(point):
+    camera = OrbitCamera.framing(np.zeros(3), np.ones(3), CameraSpec(**CAMERA))
+    return camera, camera.project(point, WIDTH, HEIGHT)
+
+
+def test_pause_step_reset_integrator_and_drag(viewer):
+    start = viewer.wait_running()
+    assert start["integrator"] == "symplectic_euler"
+    frame_time = start["substeps"] * start["dt"]
+    assert start["substeps"] == round(1 / (30 * 0.001))
+
+    # space pauses: frames go on, time stands still
+    viewer.xdotool("key", "space")
+    paused = viewer.wait_for(lambda s: s["paused"])
+    time.sleep(0.5)
+    still = viewer.state()
+    assert still["frame"] > paused["frame"]
+    assert still["time"] == paused["time"]
+
+    # n advances exactly one frame of substeps and stays paused
+    viewer.xdotool("key", "n")
+    stepped = viewer.wait_for(lambda s: s["time"] != still["time"])
+    assert stepped["time"] == pytest.approx(still["time"] + frame_time, rel=1e-9)
+    assert stepped["paused"] is True
+    time.sleep(0.3)
+    assert viewer.state()["time"] == stepped["time"]
+
+    # i switches the integrator live; space resumes
+    viewer.xdotool("key", "i")
+    switched = viewer.wait_for(lambda s: s["integrator"] != "symplectic_euler")
+    viewer.xdotool("key", "space")
+    running = viewer.wait_for(lambda s: not s["paused"] and s["time"] > stepped["time"])
+    assert running["integrator"] == switched["integrator"]
+    switched = running
+
+    # a drag on a free particle of the bottom row pulls it towards the mouse
+    positions = np.array(switched["positions"])
+    index = NX * (NY - 1) + NX // 2
+    camera, (px, py) = _pixel(positions[index])
+    viewer.xdotool("mousemove", int(round(px)), int(round(py)))
+    viewer.wait_for(lambda s: s["hover"] == index)
+    viewer.xdotool("mousedown", "1")
+    viewer.wait_for(lambda s: s["grabbed"] == index)
+    goal_px = (px + 80, py + 40)
+    for k in range(1, 9):  # a drag, not a jump
+        viewer.xdotool("mousemove", int(round(px + 10 * k)), int(round(py + 5 * k)))
+        time.sleep(0.05)
+    before = positions[index]
+    goal = camera.plane_point(goal_px[0] / WIDTH, 1 - goal_px[1] / HEIGHT, WIDTH / HEIGHT, before)
+    assert np.linalg.norm(goal - before) > 0.2
+    # the particle goes (almost all) the way to the point under the mouse, and stays held
+    held = viewer.wait_for(lambda s: s["grabbed"] == index and np.linalg.norm(
+        np.array(s["positions"][index]) - goal) < 0.1 * np.linalg.norm(goal - before))
+    neighbour = np.array(held["positions"][index - NX])  # the particle above it follows
+    assert np.linalg.norm(neighbour - positions[index - NX]) > 0.02
+    viewer.xdotool("mouseup", "1")
+    viewer.wait_for(lambda s: s["grabbed"] is None)
+
+    # r resets: back to the start, time near zero
+    viewer.xdotool("key", "r")
+    reset = viewer.wait_for(lambda s: s["time"] < held["time"])
+    assert reset["time"] < 1.0
+    assert reset["integrator"] == switched["integrator"]
+
+    viewer.xdotool("key", "Escape")
+    assert viewer.proc.wait(30) == 0
