@@ -1,0 +1,251 @@
+"""Scene loading, cloth layout, forces, plugins and the Python API contract."""
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+import sandbox
+from sandbox.build import build_arrays
+
+
+def cloth(**kw):
+    body = {"type": "cloth", "size": [2.0, 1.0], "resolution": [5, 3], "mass": 1.5, "position": [0, 1, 0]}
+    body.update(kw)
+    return {"dt": 1e-3, "bodies": [body]}
+
+
+# -- scenes -----------------------------------------------------------------------
+
+
+def test_scene_defaults():
+    scene = sandbox.load_scene({"dt": 0.01, "bodies": [{"type": "particles", "particles": [{"position": [1, 2, 3]}]}]})
+    assert scene.gravity == (0.0, -9.81, 0.0)
+    assert scene.drag == 0.0
+    assert scene.integrator_name == "symplectic_euler"
+    p = scene.bodies[0].particles[0]
+    assert (p.velocity, p.mass, p.pinned) == ((0.0, 0.0, 0.0), 1.0, False)
+
+
+def test_scene_from_yaml_file_reads_1e_minus_3_as_a_number(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text("dt: 1e-3\nintegrator: {name: rk4}\nbodies:\n  - {type: cloth, resolution: [4, 4]}\n")
+    scene = sandbox.load_scene(path)
+    assert scene.dt == 1e-3
+    assert scene.integrator_name == "rk4"
+    assert scene.name == "s"
+
+
+def test_scene_errors_name_the_key_path_and_line(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text(textwrap.dedent("""\
+        dt: 0.001
+        gravty: [0, -9.81, 0]
+        bodies:
+          - type: particles
+            particles:
+              - {position: [0, 0, 0]}
+              - {position: [1, 0, 0]}
+            springs:
+              - {i: 0, j: 1, ks: -5}
+        """))
+    with pytest.raises(sandbox.SceneError) as info:
+        sandbox.load_scene(path)
+    issues = {i.path: i for i in info.value.issues}
+    assert issues["gravty"].line == 2 and "did you mean 'gravity'" in issues["gravty"].message
+    assert issues["bodies[0].springs[0].ks"].line == 9
+    assert "> 0" in issues["bodies[0].springs[0].ks"].message
+    assert str(path) in str(info.value)
+
+
+def test_spring_index_out_of_range_is_an_error():
+    with pytest.raises(sandbox.SceneError, match=r"bodies\[0\]\.springs\[0\]\.j: particle index 7"):
+        sandbox.load_scene({"dt": 0.1, "bodies": [{"type": "particles", "particles": [{"position": [0, 0, 0]}],
+                                                  "springs": [{"i": 0, "j": 7, "ks": 1.0}]}]})
+
+
+def test_cloth_layout_is_row_major_from_top_left():
+    arrays = build_arrays(sandbox.load_scene(cloth(pins=["top_left", "top_right", 7])))
+    x = arrays.positions
+    assert len(x) == 15
+    np.testing.assert_allclose(x[0], [-1.0, 1.5, 0.0])      # top-left
+    np.testing.assert_allclose(x[4], [1.0, 1.5, 0.0])       # nx - 1 = top-right
+    np.testing.assert_allclose(x[10], [-1.0, 0.5, 0.0])     # bottom-left
+    np.testing.assert_allclose(arrays.masses, 0.1)
+    assert np.flatnonzero(arrays.pinned).tolist() == [0, 4, 7]
+    # 5x3 grid: structural 4*3 + 5*2, shear 2*4*2, bending 3*3 + 5*1
+    assert len(arrays.springs) == 22 + 16 + 14
+    assert arrays.bodies[0].triangles.shape == (2 * 4 * 2, 3)
+
+
+def test_horizontal_cloth_lies_in_xz_plane_and_edges_pin():
+    arrays = build_arrays(sandbox.load_scene(cloth(orientation="horizontal", pins=["top_edge"])))
+    np.testing.assert_allclose(arrays.positions[:, 1], 1.0)
+    assert np.ptp(arrays.positions[:, 2]) == pytest.approx(1.0)
+    assert np.flatnonzero(arrays.pinned).tolist() == [0, 1, 2, 3, 4]
+
+
+# -- forces ------------------------------------------------------------------------
+
+
+def spring_pair(model="hooke", ks=10.0, kd=0.0, v1=(0, 0, 0)):
+    return {"dt": 1e-3, "gravity": [0, 0, 0], "bodies": [{"type": "particles", "particles": [
+        {"position": [0, 0, 0], "mass": 2.0}, {"position": [0, 1.5, 0], "velocity": list(v1), "mass": 1.0}],
+        "springs": [{"i": 0, "j": 1, "ks": ks, "kd": kd, "rest_length": 0.5, "model": model}]}]}
+
+
+@pytest.mark.parametrize("model,expected", [("hooke", 10.0 * 1.0), ("strain", 10.0 * 1.0 / 0.5)])
+def test_spring_force_models(model, expected):
+    sim = sandbox.Simulation(spring_pair(model), precision="f64")
+    system = sim.system
+    system.eval_acceleration(system.x, system.v, system.a)
+    a = system.a.to_numpy()
+    np.testing.assert_allclose(a[0], [0, expected / 2.0, 0])   # pulled towards j, mass 2
+    np.testing.assert_allclose(a[1], [0, -expected / 1.0, 0])
+
+
+def test_damper_force_along_the_spring():
+    # relative velocity (1, 2, 0); only its component along r = +y is damped
+    sim = sandbox.Simulation(spring_pair(ks=1e-9, kd=3.0, v1=(1.0, 2.0, 0.0)), precision="f64")
+    system = sim.system
+    system.eval_acceleration(system.x, system.v, system.a)
+    a = system.a.to_numpy()
+    np.testing.assert_allclose(a[1], [0, -3.0 * 2.0, 0], atol=1e-8)
+    np.testing.assert_allclose(a[0], [0, 3.0 * 2.0 / 2.0, 0], atol=1e-8)
+
+
+def test_pinned_particles_feel_no_force_and_coincident_ends_make_no_nan():
+    scene = {"dt": 1e-3, "bodies": [{"type": "particles", "particles": [
+        {"position": [0, 0, 0], "pinned": True}, {"position": [0, 0, 0]}, {"position": [1, 0, 0], "pinned": True}],
+        "springs": [{"i": 0, "j": 1, "ks": 100.0, "rest_length": 0.2}, {"i": 0, "j": 2, "ks": 5.0}]}]}
+    sim = sandbox.Simulation(scene, precision="f64")
+    system = sim.system
+    system.eval_acceleration(system.x, system.v, system.a)
+    # coincident ends: no direction, so no spring force; only gravity acts on particle 1
+    np.testing.assert_array_equal(system.a.to_numpy(), [[0, 0, 0], [0, -9.81, 0], [0, 0, 0]])
+    sim.step(10)
+    x = sim.positions()
+    assert np.isfinite(x).all()
+    np.testing.assert_array_equal(x[[0, 2]], [[0, 0, 0], [1, 0, 0]])
+
+
+def test_energy_terms():
+    scene = spring_pair(ks=10.0)
+    scene["gravity"] = [0, -10.0, 0]
+    sim = sandbox.Simulation(scene, precision="f64")
+    e = sim.energy()
+    assert e["spring"] == pytest.approx(0.5 * 10.0 * 1.0 ** 2)
+    assert e["gravity"] == pytest.approx(1.0 * 10.0 * 1.5)
+    assert e["kinetic"] == 0.0
+    assert e["total"] == pytest.approx(e["spring"] + e["gravity"])
+
+
+# -- API ---------------------------------------------------------------------------
+
+
+def test_simulations_coexist():
+    a = sandbox.Simulation(cloth(pins=["top_edge"]), integrator="verlet")
+    b = sandbox.Simulation(cloth(pins=["top_edge"]), integrator="rk4")
+    a.step(50)
+    assert b.time == 0.0 and a.time == pytest.approx(0.05)
+    np.testing.assert_array_equal(b.positions(), build_arrays(b.scene).positions.astype(np.float32))
+    b.step(50)
+    assert np.abs(a.positions() - b.positions()).max() < 1e-3
+    assert a.positions().dtype == np.float64 and a.positions().shape == (15, 3)
+
+
+def test_unknown_integrator_lists_names_with_did_you_mean():
+    with pytest.raises(sandbox.PluginError, match="did you mean 'rk4'.*Available: .*symplectic_euler"):
+        sandbox.integrator_class("rk44")
+    with pytest.raises(sandbox.SceneError, match="integrator.*did you mean 'verlet'"):
+        sandbox.Simulation({**cloth(), "integrator": "verlett"})
+
+
+def test_integrator_parameters_from_scene_reach_the_constructor(tmp_path):
+    plugin = tmp_path / "theta.py"
+    plugin.write_text(textwrap.dedent("""\
+        import sandbox
+        from integrators.symplectic import SymplecticEuler
+
+        @sandbox.register_integrator("scaled_euler")
+        class ScaledEuler(SymplecticEuler):
+            '''Symplectic Euler with a time scale, to test parameters.'''
+            def __init__(self, scale=1.0):
+                self.scale = scale
+            def step(self, system, dt):
+                super().step(system, dt * self.scale)
+        """))
+    sim = sandbox.Simulation({**cloth(), "integrator": {"name": f"{plugin}:ScaledEuler", "scale": 0.5}})
+    assert sim.integrator.scale == 0.5
+    with pytest.raises(sandbox.SceneError, match="bad parameters"):
+        sandbox.Simulation({**cloth(), "integrator": {"name": "scaled_euler", "stiff": 2}})
+
+
+RALSTON = '''
+import sandbox
+
+@sandbox.register_integrator("ralston")
+class Ralston(sandbox.ExplicitRK):
+    """Ralston's second-order method (minimum error bound RK2)."""
+    order, evaluations = 2, 2
+    tableau = sandbox.ButcherTableau.of(a=[[0, 0], ["2/3", 0]], b=["1/4", "3/4"], c=[0, "2/3"])
+'''
+
+
+def test_user_file_plugin_by_tableau_alone(tmp_path):
+    from sandbox.testing import measure_order
+    path = tmp_path / "ralston.py"
+    path.write_text(RALSTON)
+    cls = sandbox.integrator_class(str(path))
+    assert cls.__name__ == "Ralston" and "ralston" in sandbox.integrators()
+    assert measure_order("ralston") == pytest.approx(2.0, abs=0.2)
+    assert any(p.name == "ralston" and p.origin.startswith("file") for p in sandbox.integrator_plugins())
+
+
+def test_entry_point_plugin(tmp_path, monkeypatch):
+    pkg = tmp_path / "ep_pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(RALSTON.replace('"ralston"', '"ralston_ep"'))
+    dist = tmp_path / "ep_pkg-1.0.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: ep-pkg\nVersion: 1.0\n")
+    (dist / "entry_points.txt").write_text("[cloth_sandbox.integrators]\nralston_ep = ep_pkg:Ralston\n"
+                                          "broken = ep_pkg_missing:Nope\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    registry = sandbox.Registry("integrator", sandbox.Integrator, {}, "cloth_sandbox.integrators")
+    assert {"ralston_ep", "broken"} <= set(registry.names())
+    assert registry.get("ralston_ep").tableau.c == (0.0, 2.0 / 3.0)
+    with pytest.warns(RuntimeWarning, match="ep_pkg_missing"):
+        infos = registry.infos()
+    assert [i.name for i in infos] == ["ralston_ep"] and infos[0].origin == "entry point (ep-pkg)"
+
+
+@pytest.mark.parametrize("a,b,c,match", [
+    ([[0, 1], [0, 0]], [0.5, 0.5], [0, 0], "strictly lower"),
+    ([[0, 0], [1, 0]], [0.5, 0.6], [0, 1], "sum to 1"),
+    ([[0, 0], [1, 0]], [0.5, 0.5], [0, 0.5], "row of 'a' must sum"),
+])
+def test_butcher_tableau_checks_itself(a, b, c, match):
+    with pytest.raises(ValueError, match=match):
+        sandbox.ButcherTableau.of(a, b, c)
+
+
+def test_unknown_arch_and_precision_are_errors():
+    with pytest.raises(ValueError, match="unknown arch"):
+        sandbox.init("tpu")
+    with pytest.raises(ValueError, match="precision"):
+        sandbox.init("cpu", "f16")
+
+
+def test_diverging_simulation_raises_with_time_integrator_and_dt():
+    from sandbox.testing import oscillator_scene
+    sim = sandbox.Simulation(oscillator_scene(ks=400.0, dt=0.05), integrator="explicit_euler")
+    with pytest.raises(sandbox.Diverged) as info:
+        sim.step(5000)
+    err = info.value
+    assert err.integrator == "explicit_euler" and err.dt == 0.05 and 0 < err.time < 250
+    assert "smaller dt" in str(err)
+    stable = sandbox.Simulation(oscillator_scene(ks=400.0, dt=0.05), integrator="symplectic_euler")
+    stable.step(5000)
+    assert math.isfinite(stable.energy()["total"])
