@@ -18,8 +18,9 @@ EXIT_OK, EXIT_USAGE, EXIT_DIVERGED, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 2, 3, 4, 
 
 
 def default_scene() -> Path:
-    """The built-in cape scene, shipped inside the package (a copy of ``scenes/cape.yaml``)."""
-    return Path(__file__).parent / "data" / "cape.yaml"
+    """The built-in cape scene: ``scenes/cape.yaml`` in a source checkout, else the package's copy of it."""
+    checkout = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
+    return checkout if checkout.is_file() else Path(__file__).parent / "data" / "cape.yaml"
 
 
 def _size(text: str) -> tuple[int, int]:

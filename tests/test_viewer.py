@@ -78,7 +78,7 @@ class Viewer:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "sandbox", "view", str(scene), "--size", f"{WIDTH}x{HEIGHT}",
              "--fps", "30", "--state-dump", str(self.dump)],
-            env=self.env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+            env=self.env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # imgui.ini goes there
         self.seq = 0
 
     def xdotool(self, *args):

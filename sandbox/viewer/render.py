@@ -22,6 +22,8 @@ PARTICLE_COLOUR = (0.95, 0.80, 0.30)
 PIN_COLOUR = (0.95, 0.25, 0.85)
 SPRING_COLOUR = (0.70, 0.72, 0.78)
 MARKER_COLOUR = (1.0, 1.0, 0.2)
+OBSTACLE_COLOUR = (0.55, 0.58, 0.62)
+GROUND_COLOUR = (0.32, 0.34, 0.33)
 
 
 @dataclass
@@ -89,6 +91,7 @@ class SceneRenderer:
         size = float(np.linalg.norm(hi - lo)) or 1.0
         self.radius = spacing * 0.22 if spacing > 0 else size * 0.01
         self.n_pinned = 0
+        self._build_obstacles(size)
 
     def _upload_colours(self):
         n = self.simulation.system.n
@@ -107,6 +110,34 @@ class SceneRenderer:
         if checker:
             self.mesh_checker.from_numpy(np.concatenate(checker).astype(np.float32))
             self.mesh_plain.from_numpy(np.concatenate(plain).astype(np.float32))
+
+    def _build_obstacles(self, extent: float):
+        from .shapes import obstacle_mesh
+
+        self.obstacles = []  # (obstacle, body points, body normals, world points, world normals, indices)
+        for obstacle in getattr(self.simulation, "obstacles", None) or []:
+            points, normals, tris = obstacle_mesh(obstacle, extent)
+            fields = [ti.Vector.field(3, ti.f32, len(points)) for _ in range(4)]
+            fields[0].from_numpy(points.astype(np.float32))
+            fields[1].from_numpy(normals.astype(np.float32))
+            indices = ti.field(ti.i32, tris.size)
+            indices.from_numpy(tris.reshape(-1).astype(np.int32))
+            self.obstacles.append((obstacle, *fields, indices))
+            self._pose(obstacle, *fields, 0.0)
+
+    def _pose(self, obstacle, body, body_n, world, world_n, t: float):
+        pose = obstacle.state_at(t)
+        self._transform(body, body_n, world, world_n, ti.Matrix(pose.rotation.astype(np.float32)),
+                        ti.Vector(pose.center.astype(np.float32)))
+
+    @ti.kernel
+    def _transform(self, body: ti.template(), body_n: ti.template(), world: ti.template(),
+                   world_n: ti.template(), rotation: ti.types.matrix(3, 3, ti.f32),
+                   centre: ti.types.vector(3, ti.f32)):
+        # x_world = centre + R q_body
+        for k in body:
+            world[k] = centre + rotation @ body[k]
+            world_n[k] = rotation @ body_n[k]
 
     # -- per-frame kernels --------------------------------------------------------------
 
@@ -151,6 +182,9 @@ class SceneRenderer:
         if self.n_triangles:
             self._mesh_corners()
         self.n_pinned = int(self._gather_pinned(system.inv_mass))
+        for obstacle, *fields in self.obstacles:
+            if obstacle.moving:
+                self._pose(obstacle, *fields[:4], system.time)
 
     # -- drawing ------------------------------------------------------------------------
 
@@ -167,6 +201,9 @@ class SceneRenderer:
         scene.point_light(pos=tuple(float(c) for c in eye), color=(0.85, 0.85, 0.85))
         scene.point_light(pos=(float(eye[0]) + 5.0, float(eye[1]) + 10.0, float(eye[2]) - 3.0),
                           color=(0.35, 0.35, 0.35))
+        for obstacle, _, _, world, world_n, indices in self.obstacles:
+            colour = GROUND_COLOUR if obstacle.type == "plane" else OBSTACLE_COLOUR
+            scene.mesh(world, indices=indices, normals=world_n, color=colour, two_sided=True)
         if self.n_triangles and (options.mesh or options.wireframe):
             if options.mesh:
                 scene.mesh(self.mesh_pos, normals=self.mesh_normal,

@@ -124,6 +124,7 @@ class ViewerVideo:
         self.camera = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
         self.renderer = SceneRenderer(sim)
         self.name = sim.scene.name or "scene"
+        self.render(runner)  # imgui lays a new window out one frame late: draw a frame to throw away
 
     def is_open(self) -> bool:
         return True

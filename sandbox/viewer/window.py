@@ -257,8 +257,8 @@ class ViewerWindow:
         gui = self.window.get_gui()
         if runner.frame % 6 == 0:
             self._stats["energy"] = sim.energy()["total"]
-            residual = getattr(sim, "residual", None)
-            self._stats["residual"] = residual() if callable(residual) else None
+            has_residual = getattr(sim, "solver", None) and hasattr(type(sim), "constraint_residual")
+            self._stats["residual"] = sim.constraint_residual if has_residual else None
         with gui.sub_window("cloth-sandbox", 1.0 - PANEL_WIDTH, 0.0, PANEL_WIDTH, 1.0) as w:
             clock = self._frame_clock
             fps = (len(clock) - 1) / (clock[-1] - clock[0]) if len(clock) > 2 and clock[-1] > clock[0] else 0.0
@@ -295,9 +295,9 @@ class ViewerWindow:
             wind = sim.wind
             wind.enabled = w.checkbox("wind (g)", wind.enabled)
             wind.speed = w.slider_float("wind [m/s]", wind.speed, 0.0, self.wind_speed_max)
-            relaxation = getattr(sim, "relaxation", None)
-            if relaxation is not None and hasattr(relaxation, "iterations"):
-                relaxation.iterations = w.slider_int("relaxation iterations", relaxation.iterations, 1, 100)
+            solver = getattr(sim, "solver", None)
+            if solver and hasattr(solver, "iterations"):
+                solver.iterations = w.slider_int("relaxation iterations", solver.iterations, 1, 100)
             opts = self.options
             opts.mesh = w.checkbox("cloth (1)", opts.mesh)
             opts.checker = w.checkbox("checker", opts.checker)

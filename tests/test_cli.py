@@ -1,0 +1,190 @@
+"""The command line: validate, plugins, --set overrides, exit codes; and the runner behind it."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sandbox
+from sandbox.cli import default_scene, main
+from sandbox.overrides import apply_overrides, parse_override
+from sandbox.runner import Runner, substeps_per_frame
+from sandbox.viewer.video import ViewerNull
+
+GOOD = """
+dt: 0.001
+bodies:
+  - type: cloth
+    resolution: [4, 4]
+    pins: [top_edge]
+"""
+BAD = """
+dt: -0.001
+bodies:
+  - type: cloth
+    resolution: [4, 4]
+    pinz: [top_edge]
+"""
+
+
+@pytest.fixture
+def good(tmp_path):
+    path = tmp_path / "good.yaml"
+    path.write_text(GOOD)
+    return path
+
+
+@pytest.fixture
+def bad(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text(BAD)
+    return path
+
+
+def test_validate_ok_and_problems_with_positions(good, bad, capsys):
+    assert main(["validate", str(good)]) == 0
+    assert capsys.readouterr().out.strip() == f"{good}: ok"
+    assert main(["validate", str(good), str(bad)]) == 2
+    out = capsys.readouterr().out
+    assert f"{bad}:2:" in out and "dt" in out           # line 2: dt
+    assert f"{bad}:6:" in out and "pinz" in out and "did you mean 'pins'" in out
+
+
+def test_set_overrides_reach_validation(good, capsys):
+    assert main(["validate", str(good), "--set", "dt=-1"]) == 2
+    assert "dt" in capsys.readouterr().out
+    assert main(["validate", str(good), "--set", "bodies.0.springs.structural.ks=800",
+                 "--set", "wind.speed=4"]) == 0
+    assert main(["validate", str(good), "--set", "bodies.3.mass=1"]) == 2
+    assert "not an index" in capsys.readouterr().out
+    assert main(["validate", str(good), "--set", "nonsense"]) == 2
+
+
+def test_override_values_are_yaml_1_2():
+    assert parse_override("dt=1e-3") == (("dt",), 1e-3)            # a float in YAML 1.2, text in 1.1
+    assert parse_override("bodies.0.pins=[0, 3]") == (("bodies", 0, "pins"), [0, 3])
+    assert parse_override("wind.enabled=false") == (("wind", "enabled"), False)
+    assert parse_override("name=on") == (("name",), "on")             # not a boolean in YAML 1.2
+    data = {"dt": 0.01, "bodies": [{"type": "cloth", "springs": {"structural": {"ks": 1.0}}}]}
+    out = apply_overrides(data, ["bodies.0.springs.structural.ks=800", "bodies.0.springs.structural.ks=900"])
+    assert out["bodies"][0]["springs"]["structural"]["ks"] == 900
+    assert data["bodies"][0]["springs"]["structural"]["ks"] == 1.0   # the input is not changed
+    scene = sandbox.load_scene(data, ["bodies.0.springs.structural.ks=800", "dt=0.0005"])
+    assert scene.dt == 0.0005 and scene.bodies[0].springs.structural.ks == 800.0
+
+
+def test_plugins_lists_every_integrator_with_description_and_origin(capsys):
+    assert main(["plugins"]) == 0
+    out = capsys.readouterr().out
+    lines = {line.split()[0]: line for line in out.splitlines() if line.startswith("  ")}
+    for name in sandbox.integrators():
+        assert name in lines
+        assert "built-in" in lines[name] or "entry point" in lines[name] or "file" in lines[name]
+    assert "Classic fourth-order" in lines["rk4"]
+    assert "constraints:" in out
+
+
+def test_usage_errors_exit_2(good, tmp_path, capsys):
+    assert main([]) == 2
+    assert main(["render", "--no-such-flag"]) == 2
+    assert main(["render", str(good), "--size", "12by10"]) == 2
+    assert main(["render", str(tmp_path / "missing.yaml")]) == 2
+    assert "cannot read scene file" in capsys.readouterr().err
+    assert main(["render", str(good), "--integrator", "rk5", "-o", str(tmp_path / "x.mp4")]) == 2
+    assert "did you mean 'rk4'" in capsys.readouterr().err
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_view_without_a_display_says_so_and_suggests_render(good):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    result = subprocess.run([sys.executable, "-m", "sandbox", "view", str(good)], env=env,
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 4
+    assert "no display" in result.stderr and "render" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
+def test_default_scene_is_shipped_and_valid():
+    assert default_scene().is_file()
+    scene = sandbox.load_scene(default_scene())
+    assert scene.name == "cape"
+    packaged = Path(sandbox.__file__).parent / "data" / "cape.yaml"
+    assert sandbox.load_scene(packaged).name == "cape"
+    repo_copy = Path(__file__).parent.parent / "scenes" / "cape.yaml"
+    if repo_copy.exists():
+        assert packaged.read_text() == repo_copy.read_text(), \
+            "sandbox/data/cape.yaml (what an installed cloth-sandbox renders) must be a copy of scenes/cape.yaml"
+
+
+# --------------------------------------------------------------------------- runner
+
+
+class Recorder(ViewerNull):
+    """A backend that remembers the time of every frame shown and carries on after divergence."""
+
+    def __init__(self, carry_on=True):
+        self.times, self.errors, self.carry_on = [], [], carry_on
+
+    def show(self, runner):
+        self.times.append(runner.simulation.time)
+
+    def diverged(self, runner, error):
+        self.errors.append(error)
+        return self.carry_on
+
+
+def _pendulum(dt=0.001, integrator="symplectic_euler", ks=50.0):
+    return sandbox.Simulation({
+        "dt": dt, "gravity": [0.0, -9.81, 0.0], "integrator": integrator,
+        "bodies": [{"type": "particles", "particles": [
+            {"position": [0.0, 0.0, 0.0], "pinned": True}, {"position": [0.5, 0.0, 0.0], "mass": 0.1}],
+            "springs": [{"i": 0, "j": 1, "ks": ks}]}]})
+
+
+def test_substeps_per_frame_is_round_one_over_fps_dt():
+    assert substeps_per_frame(60, 0.001) == 17
+    assert substeps_per_frame(30, 0.0005) == 67
+    assert substeps_per_frame(30, 0.1) == 1
+
+
+def test_runner_frames_advance_one_frame_of_substeps_each():
+    backend = Recorder()
+    Runner(_pendulum(), backend, fps=50, frames=5).run()
+    assert np.allclose(np.diff(backend.times), 20 * 0.001)
+    assert len(backend.times) == 5 and backend.times[0] == 0.0
+
+
+def test_divergence_is_handed_to_the_backend_and_the_last_finite_state_kept():
+    sim = _pendulum(dt=0.05, integrator="explicit_euler", ks=5000.0)
+    backend = Recorder(carry_on=True)
+    runner = Runner(sim, backend, fps=20, frames=40)
+    runner.run()
+    assert len(backend.errors) == 1 and runner.paused
+    assert sim.system.state_is_finite()
+    assert backend.times[-1] == backend.times[-2]         # paused after the divergence
+    with pytest.raises(sandbox.Diverged):                  # a backend that does not carry on ends the run
+        Runner(_pendulum(dt=0.05, integrator="explicit_euler", ks=5000.0), Recorder(carry_on=False),
+               fps=20, frames=40).run()
+
+
+def test_drag_moves_the_grabbed_particle_to_the_target_over_the_substeps():
+    sim = _pendulum()
+    runner = Runner(sim, ViewerNull(), fps=50)
+    interaction = runner.interaction
+    assert interaction.pick([0.5, 0.0, 5.0], [0.0, 0.0, -1.0]) == 1
+    assert interaction.pick([3.0, 3.0, 5.0], [0.0, 0.0, -1.0]) is None
+    interaction.grab(1)
+    interaction.follow = 1.0
+    interaction.drag_to([0.6, 0.2, 0.0])
+    runner.advance()
+    assert np.allclose(sim.positions()[1], [0.6, 0.2, 0.0], atol=1e-6)
+    assert np.allclose(sim.velocities()[1], [0.1 / 0.02, 0.2 / 0.02, 0.0], rtol=1e-5)
+    interaction.release()                                  # thrown with the hand's velocity
+    assert float(sim.system.inv_mass[1]) == pytest.approx(10.0)
+    assert not interaction.toggle_pin(0)                   # the anchor comes free
+    assert interaction.toggle_pin(1)
+    runner.advance()
+    assert np.allclose(sim.positions()[1], [0.6, 0.2, 0.0], atol=1e-6)
