@@ -154,9 +154,10 @@ class Interaction:
 
     @ti.kernel
     def _place(self, p: ti.i32, x: ti.template(), v: ti.template(),
-               position: ti.types.vector(3, float), velocity: ti.types.vector(3, float)):
-        x[p] = position
-        v[p] = velocity
+               px: float, py: float, pz: float, vx: float, vy: float, vz: float):
+        # scalars, not vector arguments: a vector type would freeze its precision at import
+        x[p] = ti.Vector([px, py, pz])
+        v[p] = ti.Vector([vx, vy, vz])
 
     def step_frame(self, substeps: int) -> None:
         """Advance ``substeps`` steps, moving the grabbed particle towards :attr:`target`.
@@ -169,11 +170,11 @@ class Interaction:
             return
         system, dt = sim.system, float(sim.dt)
         start, goal = self._held_from, self.target
-        velocity = ti.Vector((goal - start) / (substeps * dt))
+        velocity = [float(c) for c in (goal - start) / (substeps * dt)]
         for k in range(1, substeps + 1):
             sim.step(1)
-            self._place(self.grabbed, system.x, system.v, ti.Vector(start + (goal - start) * (k / substeps)),
-                        velocity)
+            position = [float(c) for c in start + (goal - start) * (k / substeps)]
+            self._place(self.grabbed, system.x, system.v, *position, *velocity)
         self._held_from = goal.copy()
 
     # -- parameters ---------------------------------------------------------------

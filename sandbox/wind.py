@@ -52,8 +52,10 @@ class Wind(ForceTerm):
 
     @ti.kernel
     def _add(self, x: ti.template(), v: ti.template(), a: ti.template(), inv_mass: ti.template(),
-             d: ti.types.vector(3, float), speed: float, coupling: float, gust: float, omega: float,
+             dx: float, dy: float, dz: float, speed: float, coupling: float, gust: float, omega: float,
              t: float):
+        # scalars, not a vector argument: a vector type would freeze its precision at import
+        d = ti.Vector([dx, dy, dz])
         for p in x:
             if inv_mass[p] > 0:
                 # gusts are advected with the air: the phase is constant along x - u t
@@ -64,6 +66,6 @@ class Wind(ForceTerm):
 
     def add_acceleration(self, system, x, v, a, t: float) -> None:
         if self.active:
-            self._add(x, v, a, system.inv_mass, ti.Vector(self.direction), float(self.speed),
+            self._add(x, v, a, system.inv_mass, *self.direction, float(self.speed),
                       float(self.coupling), float(self.gust), 2.0 * math.pi * float(self.gust_frequency),
                       float(t))
