@@ -249,3 +249,16 @@ def test_diverging_simulation_raises_with_time_integrator_and_dt():
     stable = sandbox.Simulation(oscillator_scene(ks=400.0, dt=0.05), integrator="symplectic_euler")
     stable.step(5000)
     assert math.isfinite(stable.energy()["total"])
+
+
+def test_steady_wind_drags_a_particle_to_the_air_speed(integrator):
+    # a = coupling (u - v): v(t) = u (1 - exp(-c t)) along the wind direction
+    scene = {"dt": 1e-3, "gravity": [0, 0, 0], "wind": {"direction": [3, 0, 4], "speed": 2.0, "coupling": 1.5},
+             "bodies": [{"type": "particles", "particles": [{"position": [0, 0, 0]}, {"position": [1, 0, 0],
+                                                                                      "pinned": True}]}]}
+    sim = sandbox.Simulation(scene, precision="f64", integrator=integrator)
+    sim.step(1000)
+    speed = 2.0 * (1 - math.exp(-1.5))
+    tol = 2e-3 if sandbox.integrator_class(integrator).order == 1 else 1e-6
+    np.testing.assert_allclose(sim.velocities()[0], [0.6 * speed, 0, 0.8 * speed], rtol=tol, atol=1e-12)
+    np.testing.assert_array_equal(sim.positions()[1], [1, 0, 0])   # pinned particles feel no wind
