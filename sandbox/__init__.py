@@ -3,12 +3,18 @@
 This module is the one import path for users and plugin authors.
 """
 
-from .constraint import Constraint
-from .integrator import ButcherTableau, ExplicitRK, Integrator
-from .plugins import PluginError, PluginInfo, Registry
-from .runtime import BackendError, init
-from .scene import Scene, SceneError, SceneIssue, load_scene
-from .system import ForceTerm, ParticleSystem
+import os
+
+# Taichi prints a banner on stdout when imported, ahead of the CLI's own output (the JSON of
+# 'cloth-sandbox schema'); ENABLE_TAICHI_HEADER_PRINT=1 brings it back.
+os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
+
+from .constraint import Constraint  # noqa: E402
+from .integrator import ButcherTableau, ExplicitRK, Integrator  # noqa: E402
+from .plugins import PluginError, PluginInfo, Registry  # noqa: E402
+from .runtime import BackendError, init  # noqa: E402
+from .scene import Scene, SceneError, SceneIssue, load_scene  # noqa: E402
+from .system import ForceTerm, ParticleSystem  # noqa: E402
 
 __all__ = [
     "Simulation", "Diverged", "Scene", "SceneError", "SceneIssue", "load_scene", "init",

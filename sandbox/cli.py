@@ -1,4 +1,4 @@
-"""The ``cloth-sandbox`` command line: view, render, validate, plugins.
+"""The ``cloth-sandbox`` command line: view, render, validate, schema, plugins.
 
 Exit codes: 0 success, 2 a bad scene or usage, 3 the simulation diverged,
 4 an output, encoder or display failure, 130 interrupted. User errors print
@@ -109,6 +109,11 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("scenes", nargs="+", type=Path, metavar="SCENE")
     validate.set_defaults(func=_validate)
 
+    schema = sub.add_parser("schema", help="print the scene file JSON Schema",
+                            description="Print the JSON Schema (draft 2020-12) of scene files, for editor "
+                                        "completion and checks; docs/scenes.md is the same schema as a table.")
+    schema.set_defaults(func=_schema)
+
     plugins = sub.add_parser("plugins", help="list integrators and constraints",
                              description="List the available integrators and constraints, with a one-line "
                                          "description and where each comes from.")
@@ -176,6 +181,15 @@ def _validate(args) -> int:
         else:
             print(f"{path}: ok")
     return status
+
+
+def _schema(args) -> int:
+    import json
+
+    from .schema_docs import scene_schema
+
+    print(json.dumps(scene_schema(), indent=2))
+    return EXIT_OK
 
 
 def _plugins(args) -> int:

@@ -129,7 +129,7 @@ class Registry:
             return self._import(spec, "import path")
         known = self.names()
         close = difflib.get_close_matches(spec, known, n=1)
-        hint = f"; did you mean '{close[0]}'?" if close else ""
+        hint = f"; did you mean '{close[0]}'?" if close else "."
         raise PluginError(f"unknown {self.kind} '{spec}'{hint} Available: {', '.join(known)}")
 
     def _import(self, target: str, origin: str):

@@ -12,11 +12,16 @@ Units are SI throughout: m, kg, s, N.
 from __future__ import annotations
 
 import difflib
+import inspect
+import math
+import re
+import types
 import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator
+from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Strict, Tag, ValidationError, field_validator,
+                      model_validator)
 
 from .yamlio import YamlDocument, YamlError, load_yaml
 
@@ -24,6 +29,8 @@ __all__ = [
     "Scene", "SceneError", "SceneIssue", "load_scene",
     "ParticlesBody", "ClothBody", "ParticleSpec", "SpringSpec", "SpringFamily", "ClothSprings",
     "IntegratorSpec", "CameraSpec", "WindSpec",
+    "OrbitMotion", "OscillateMotion", "KeyframeMotion", "Keyframe", "PinGroup",
+    "SphereObstacle", "PlaneObstacle", "BoxObstacle", "CapsuleObstacle", "ConstraintSpec", "RelaxationSpec",
 ]
 
 Float = Annotated[float, Strict()]
@@ -43,11 +50,27 @@ class IntegratorSpec(_Spec):
     """An integrator chosen by name, with keyword parameters for its constructor."""
 
     model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
-    name: str = Field(description="registered id, 'package.module:Class' or './file.py:Class'")
+    name: str = Field(description="registered id, 'package.module:Class', or a file './file.py' or "
+                                  "'./file.py:Class' (relative to the scene file)")
 
     @property
     def params(self) -> dict[str, Any]:
         return dict(self.model_extra or {})
+
+
+INTEGRATOR_TAGS = ("integrator id", "integrator mapping")
+
+
+def _integrator_form(value) -> str | None:
+    if isinstance(value, str):
+        return INTEGRATOR_TAGS[0]
+    return INTEGRATOR_TAGS[1] if isinstance(value, (dict, IntegratorSpec)) else None
+
+
+IntegratorChoice = Annotated[
+    Union[Annotated[str, Tag(INTEGRATOR_TAGS[0])], Annotated[IntegratorSpec, Tag(INTEGRATOR_TAGS[1])]],
+    Discriminator(_integrator_form, custom_error_type="integrator_form",
+                  custom_error_message="expected an integrator id such as 'rk4' or a mapping with 'name'")]
 
 
 def _nonzero(value, what: str):
@@ -138,21 +161,25 @@ class ParticlesBody(_Spec):
     """Free-form particles joined by explicitly listed springs."""
 
     type: Literal["particles"]
-    name: str | None = None
-    particles: list[ParticleSpec] = Field(min_length=1)
-    springs: list[SpringSpec] = Field(default_factory=list)
+    name: str | None = Field(None, description="shown in the viewer")
+    particles: list[ParticleSpec] = Field(min_length=1, description="the particles, numbered from 0 in this order")
+    springs: list[SpringSpec] = Field(default_factory=list, description="springs between this body's particles")
 
 
 class SpringFamily(_Spec):
     ks: PositiveFloat = Field(description="stiffness [N/m] (hooke) or [N] (strain)")
     kd: NonNegativeFloat = Field(0.0, description="damping coefficient [N s/m]")
-    model: SpringModel = "hooke"
+    model: SpringModel = Field("hooke", description="hooke: ks (|d| - l0); strain: ks (|d| - l0) / l0")
 
 
 class ClothSprings(_Spec):
-    structural: SpringFamily = SpringFamily(ks=2000.0, kd=0.5)
-    shear: SpringFamily = SpringFamily(ks=500.0, kd=0.2)
-    bending: SpringFamily = SpringFamily(ks=100.0, kd=0.05)
+    """The cloth's three spring families; each key replaces that family's defaults as a whole."""
+
+    structural: SpringFamily = Field(SpringFamily(ks=2000.0, kd=0.5),
+                                     description="between neighbours along rows and columns (stretch)")
+    shear: SpringFamily = Field(SpringFamily(ks=500.0, kd=0.2), description="along both diagonals of each cell")
+    bending: SpringFamily = Field(SpringFamily(ks=100.0, kd=0.05),
+                                  description="between every second particle along rows and columns")
 
 
 PIN_NAMES = ("top_left", "top_right", "bottom_left", "bottom_right",
@@ -160,17 +187,53 @@ PIN_NAMES = ("top_left", "top_right", "bottom_left", "bottom_right",
 PinName = Literal[PIN_NAMES]
 PinIndex = Annotated[int, Strict(), Field(ge=0)]
 
+# A pin has several forms; a callable discriminator picks the one the data has, so a mistake gets one
+# message for that form (or one message listing the forms) instead of one per union member.
+PIN_TAGS = ("pin name", "pin index", "pin group", "pin list")
+PIN_FORMS = "a corner/edge name, an index or a mapping with 'at'"
+PIN_ITEM_FORMS = "a corner/edge name or an index"
+
+
+def _pin_form(value) -> str | None:
+    if isinstance(value, str):
+        return PIN_TAGS[0]
+    if isinstance(value, int):
+        return PIN_TAGS[1]
+    return PIN_TAGS[2] if isinstance(value, (dict, PinGroup)) else None  # PinGroup: defined below
+
+
+def _pin_item_form(value) -> str | None:
+    form = _pin_form(value)
+    return form if form in PIN_TAGS[:2] else None
+
+
+def _pin_at_form(value) -> str | None:
+    return PIN_TAGS[3] if isinstance(value, (list, tuple)) else _pin_item_form(value)
+
+
+PinItem = Annotated[Union[Annotated[PinName, Tag(PIN_TAGS[0])], Annotated[PinIndex, Tag(PIN_TAGS[1])]],
+                    Discriminator(_pin_item_form, custom_error_type="pin_form",
+                                  custom_error_message=f"expected {PIN_ITEM_FORMS}")]
+
 
 class PinGroup(_Spec):
     """Pins that move together along a kinematic ``motion`` (a cape's top edge on a moving anchor)."""
 
-    at: Union[PinName, PinIndex, list[Union[PinName, PinIndex]]] = Field(
+    at: Annotated[Union[Annotated[PinName, Tag(PIN_TAGS[0])], Annotated[PinIndex, Tag(PIN_TAGS[1])],
+                        Annotated[list[PinItem], Tag(PIN_TAGS[3])]],
+                  Discriminator(_pin_at_form, custom_error_type="pin_form",
+                                custom_error_message=f"expected {PIN_ITEM_FORMS}, or a list of them")] = Field(
         description="a corner or edge name, a particle index, or a list of them")
     motion: Motion | None = Field(None, description="path of the pinned particles; none: they stay put")
 
     @property
     def items(self) -> list:
         return list(self.at) if isinstance(self.at, list) else [self.at]
+
+
+Pin = Annotated[Union[Annotated[PinName, Tag(PIN_TAGS[0])], Annotated[PinIndex, Tag(PIN_TAGS[1])],
+                      Annotated[PinGroup, Tag(PIN_TAGS[2])]],
+                Discriminator(_pin_form, custom_error_type="pin_form", custom_error_message=f"expected {PIN_FORMS}")]
 
 
 class ClothBody(_Spec):
@@ -181,16 +244,16 @@ class ClothBody(_Spec):
     """
 
     type: Literal["cloth"]
-    name: str | None = None
+    name: str | None = Field(None, description="shown in the viewer")
     size: tuple[PositiveFloat, PositiveFloat] = Field((1.0, 1.0), description="width and height [m]")
     resolution: tuple[Annotated[int, Strict(), Field(ge=2)], Annotated[int, Strict(), Field(ge=2)]] = Field(
-        (32, 32), description="particles per side [nx, ny]")
+        (32, 32), description="particles along the width and the height (nx, ny); at least 2 x 2")
     mass: PositiveFloat = Field(1.0, description="total mass [kg]")
     position: Vec3 = Field((0.0, 0.0, 0.0), description="centre [m]")
     orientation: Literal["vertical", "horizontal"] = Field(
         "vertical", description="vertical: in the x-y plane; horizontal: in the x-z plane")
-    springs: ClothSprings = ClothSprings()
-    pins: list[Union[PinName, PinIndex, PinGroup]] = Field(
+    springs: ClothSprings = Field(ClothSprings(), description="stiffness and damping of the spring families")
+    pins: list[Pin] = Field(
         default_factory=list, description="pinned particles: a corner or edge name, a particle index, or a "
                                           "mapping {at: ..., motion: ...} for pins that follow a motion")
 
@@ -200,6 +263,97 @@ class ClothBody(_Spec):
 
 
 Body = Annotated[Union[ParticlesBody, ClothBody], Field(discriminator="type")]
+
+
+# --------------------------------------------------------------------------- obstacles and constraints
+
+
+class _ObstacleSpec(_Spec):
+    """Collision parameters shared by every obstacle (see :mod:`constraints.collision`)."""
+
+    name: str | None = Field(None, description="shown in the viewer")
+    stiffness: NonNegativeFloat = Field(
+        1e4, description="repulsion per metre of penetration [1/s^2]: f = m stiffness depth n, "
+                         "mass-proportional so one value suits any cloth resolution; 0: no force")
+    damping: NonNegativeFloat = Field(0.0, description="repulsion damping of the approach speed [1/s]")
+    friction: NonNegativeFloat = Field(0.5, description="Coulomb friction coefficient of the projection")
+    margin: NonNegativeFloat = Field(0.005, description="skin kept between particles and the surface [m]")
+    projection: Bool = Field(True, description="push penetrating particles back to the surface each step")
+    motion: Motion | None = Field(None, description="kinematic motion of the obstacle")
+
+
+class SphereObstacle(_ObstacleSpec):
+    type: Literal["sphere"]
+    center: Vec3 = Field((0.0, 0.0, 0.0), description="centre [m]")
+    radius: PositiveFloat = Field(description="radius [m]")
+
+
+class PlaneObstacle(_ObstacleSpec):
+    """An infinite plane; the side the normal points to is outside."""
+
+    type: Literal["plane"]
+    point: Vec3 = Field((0.0, 0.0, 0.0), description="a point on the plane [m]")
+    normal: Vec3 = Field((0.0, 1.0, 0.0), description="outward normal (normalised)")
+
+    @field_validator("normal")
+    @classmethod
+    def _normal_not_zero(cls, value):
+        return _nonzero(value, "the plane normal")
+
+
+class BoxObstacle(_ObstacleSpec):
+    """A box, axis-aligned at t = 0 (a turning motion turns it)."""
+
+    type: Literal["box"]
+    center: Vec3 = Field((0.0, 0.0, 0.0), description="centre [m]")
+    size: tuple[PositiveFloat, PositiveFloat, PositiveFloat] = Field(description="edge lengths along x, y, z [m]")
+
+
+class CapsuleObstacle(_ObstacleSpec):
+    """All points within ``radius`` of the segment from ``a`` to ``b``."""
+
+    type: Literal["capsule"]
+    a: Vec3 = Field(description="first end of the axis segment [m]")
+    b: Vec3 = Field(description="second end of the axis segment [m]")
+    radius: PositiveFloat = Field(description="radius [m]")
+
+    @model_validator(mode="after")
+    def _ends_distinct(self):
+        if self.a == self.b:
+            raise ValueError("a capsule needs two distinct ends 'a' and 'b' (use a sphere otherwise)")
+        return self
+
+
+Obstacle = Annotated[Union[SphereObstacle, PlaneObstacle, BoxObstacle, CapsuleObstacle],
+                     Field(discriminator="type")]
+
+
+class ConstraintSpec(_Spec):
+    """A constraint plugin chosen by ``type``; its other keys are the plugin's parameters."""
+
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
+    type: str = Field(description="constraint id ('distance'), 'package.module:Class', './file.py:Class', "
+                                  "or 'relaxation' for the solver settings")
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return dict(self.model_extra or {})
+
+
+class RelaxationSpec(_Spec):
+    """How the position constraints are solved each step (iterated relaxation)."""
+
+    type: Literal["relaxation"]
+    iterations: Annotated[int, Strict(), Field(ge=1, le=10_000)] = Field(
+        10, description="passes over all position constraints per step")
+    tolerance: NonNegativeFloat = Field(
+        0.0, description="stop early once the largest violation is below this [m]; 0: always run every "
+                         "iteration (no read-back from the device per iteration)")
+    method: Literal["gauss_seidel", "jacobi"] = Field(
+        "gauss_seidel", description="gauss_seidel: corrections applied at once, springs in colour order; "
+                                    "jacobi: corrections averaged per particle, applied after each pass")
+    omega: Annotated[float, Strict(), Field(gt=0, lt=2)] = Field(
+        1.5, description="over-relaxation of the averaged Jacobi corrections")
 
 
 class CameraSpec(_Spec):
@@ -239,10 +393,18 @@ class Scene(_Spec):
     dt: PositiveFloat = Field(description="time step [s]")
     gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s^2]")
     drag: NonNegativeFloat = Field(0.0, description="linear air drag, f = -drag v [N s/m]")
-    integrator: Union[str, IntegratorSpec] = Field("symplectic_euler", description="integrator id or mapping")
-    bodies: list[Body] = Field(min_length=1)
+    integrator: IntegratorChoice = Field(
+        "symplectic_euler", description="integrator id ('rk4'), 'package.module:Class', './file.py' or "
+                                        "'./file.py:Class' (relative to the scene file), or a mapping "
+                                        "{name: ..., parameter: value} (see 'cloth-sandbox plugins')")
+    bodies: list[Body] = Field(min_length=1, description="what to simulate: cloths and free particles")
     camera: CameraSpec | None = Field(None, description="initial viewer and video camera")
     wind: WindSpec | None = Field(None, description="moving air acting on every free particle")
+    obstacles: list[Obstacle] = Field(default_factory=list, description="spheres, planes, boxes and capsules "
+                                      "the particles collide with")
+    constraints: list[ConstraintSpec] = Field(
+        default_factory=list, description="position constraints, applied in this order after each step "
+                                          "(obstacle collisions last), and at most one 'relaxation' entry")
 
     @field_validator("integrator", mode="before")
     @classmethod
@@ -258,6 +420,19 @@ class Scene(_Spec):
     @property
     def integrator_params(self) -> dict[str, Any]:
         return {} if isinstance(self.integrator, str) else self.integrator.params
+
+    @property
+    def relaxation(self) -> RelaxationSpec:
+        """The solver settings: the scene's ``relaxation`` entry or the defaults."""
+        for spec in self.constraints:
+            if spec.type == "relaxation":
+                return RelaxationSpec.model_validate({"type": "relaxation", **spec.params})
+        return RelaxationSpec(type="relaxation")
+
+    @property
+    def constraint_specs(self) -> list[ConstraintSpec]:
+        """The constraint plugins, in scene order (without the ``relaxation`` entry)."""
+        return [spec for spec in self.constraints if spec.type != "relaxation"]
 
     def replace(self, **changes) -> "Scene":
         """A copy with top-level keys replaced, validated again."""
@@ -308,6 +483,8 @@ def _data_path(data, loc) -> tuple:
         if isinstance(node, dict) and part == node.get("type") and id(node) not in tagged:
             tagged.add(id(node))  # the discriminated union's tag comes first
             continue
+        if part in PIN_TAGS + INTEGRATOR_TAGS and not (isinstance(node, dict) and part in node):
+            continue  # the tag of a callable-discriminated union (a pin's or an integrator's form)
         if isinstance(node, list) and isinstance(part, int) and part < len(node):
             node = node[part]
         elif isinstance(node, dict) and part in node:
@@ -318,33 +495,93 @@ def _data_path(data, loc) -> tuple:
     return tuple(path)
 
 
-def _model_at(path, data) -> type[BaseModel] | None:
-    """The schema model that holds the mapping at ``path`` (for did-you-mean)."""
+def _strip_annotated(node_type):
+    while typing.get_origin(node_type) is Annotated:
+        node_type = typing.get_args(node_type)[0]
+    return node_type
+
+
+def _unwrap(node_type, data):
+    """Strip ``Annotated`` and ``None`` from ``node_type`` and pick the union member ``data`` selects."""
+    node_type = _strip_annotated(node_type)
+    while typing.get_origin(node_type) in (Union, types.UnionType):
+        members = [_strip_annotated(m) for m in typing.get_args(node_type) if m is not type(None)]
+        models = [m for m in members if isinstance(m, type) and issubclass(m, BaseModel)]
+        typed = [m for m in models if isinstance(data, dict) and "type" in m.model_fields
+                 and typing.get_args(m.model_fields["type"].annotation) == (data.get("type"),)]
+        lists = [m for m in members if typing.get_origin(m) in (list, tuple)]
+        if len(members) == 1:
+            node_type = members[0]
+        elif typed or (isinstance(data, dict) and len(models) == 1):
+            node_type = (typed or models)[0]
+        elif isinstance(data, list) and len(lists) == 1:
+            node_type = lists[0]
+        else:
+            return None
+    return node_type
+
+
+def _annotation_at(path, data):
+    """The schema type of the value at ``path`` in ``data`` (``None`` where it cannot be told)."""
     node_type: Any = Scene
-    for part in (*path, None):
-        while typing.get_origin(node_type) is Annotated:
-            node_type = typing.get_args(node_type)[0]
-        if typing.get_origin(node_type) is Union and isinstance(data, dict):
-            members = [m for m in typing.get_args(node_type)
-                       if isinstance(m, type) and issubclass(m, BaseModel) and "type" in m.model_fields
-                       and typing.get_args(m.model_fields["type"].annotation) == (data.get("type"),)]
-            node_type = members[0] if members else None
-        if part is None:
-            break
-        if isinstance(part, int):
-            args = typing.get_args(node_type)
-            node_type = args[0] if args else None
-        elif isinstance(node_type, type) and issubclass(node_type, BaseModel):
+    for part in path:
+        node_type = _unwrap(node_type, data)
+        origin, args = typing.get_origin(node_type), typing.get_args(node_type)
+        if isinstance(part, int) and origin is list:
+            node_type = args[0]
+        elif isinstance(part, int) and origin is tuple and part < len(args):
+            node_type = args[part]
+        elif isinstance(part, str) and isinstance(node_type, type) and issubclass(node_type, BaseModel):
             info = node_type.model_fields.get(part)
-            node_type = info.annotation if info else None
+            if info is None:
+                return None
+            node_type = info.annotation
         else:
             return None
         data = data[part] if isinstance(data, (dict, list)) and _has(data, part) else None
+    return _unwrap(node_type, data)
+
+
+def _model_at(path, data) -> type[BaseModel] | None:
+    """The schema model that holds the mapping at ``path`` (for did-you-mean)."""
+    node_type = _annotation_at(path, data)
     return node_type if isinstance(node_type, type) and issubclass(node_type, BaseModel) else None
 
 
 def _has(container, key) -> bool:
-    return key in container if isinstance(container, dict) else 0 <= key < len(container)
+    if isinstance(container, dict):
+        return key in container
+    return isinstance(key, int) and 0 <= key < len(container)
+
+
+def _yaml_text(value, limit: int = 60) -> str:
+    """``value`` written as in a YAML file (``true``, ``null``, ``[1, 0]``), shortened to ``limit``."""
+    def text(v) -> str:
+        if v is None:
+            return "null"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, float) and not math.isfinite(v):
+            return ".nan" if v != v else (".inf" if v > 0 else "-.inf")
+        if isinstance(v, (list, tuple)):
+            return "[" + ", ".join(text(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k}: {text(x)}" for k, x in v.items()) + "}"
+        return repr(v)
+    out = text(value)
+    return out if len(out) <= limit else out[:limit - 3] + "..."
+
+
+def _unknown_key(key, known) -> str:
+    close = difflib.get_close_matches(str(key), known, n=1)
+    message = f"unknown key '{key}'" + (f"; did you mean '{close[0]}'?" if close else "")
+    return message + (f" (allowed: {', '.join(known)})" if known else "")
+
+
+def _did_you_mean(found, choices: str) -> str:
+    """``"; did you mean 'cloth'?"`` for a ``found`` text close to one of the quoted ``choices``."""
+    close = difflib.get_close_matches(str(found), re.findall(r"'([^']*)'", choices), n=1)
+    return f"; did you mean '{close[0]}'?" if close and isinstance(found, str) else ""
 
 
 def _expected(error: dict) -> str:
@@ -358,58 +595,199 @@ def _expected(error: dict) -> str:
         "missing": "required key is missing",
         "greater_than": f"expected a number > {ctx.get('gt')}",
         "greater_than_equal": f"expected a number >= {ctx.get('ge')}",
+        "less_than": f"expected a number < {ctx.get('lt')}",
+        "less_than_equal": f"expected a number <= {ctx.get('le')}",
         "too_short": f"expected at least {ctx.get('min_length')} item(s)",
         "too_long": f"expected at most {ctx.get('max_length')} item(s)",
         "tuple_type": "expected a list",
         "list_type": "expected a list",
         "dict_type": "expected a mapping",
         "model_type": "expected a mapping",
+        "model_attributes_type": "expected a mapping",
         "literal_error": f"expected one of {ctx.get('expected')}",
-        "union_tag_invalid": f"unknown type; expected one of {ctx.get('expected_tags')}",
+        "union_tag_invalid": f"unknown type '{ctx.get('tag')}'; expected one of {ctx.get('expected_tags')}",
         "union_tag_not_found": "missing 'type'; expected one of 'particles', 'cloth'",
+        "value_error": str(ctx.get("error", "")),
     }
     return messages.get(kind, error["msg"])
 
 
+def _error_message(error: dict, known=None) -> str:
+    """What was found and what was expected, for one pydantic error (``known``: the keys allowed there)."""
+    kind, ctx = error["type"], error.get("ctx", {})
+    if kind == "extra_forbidden":
+        return _unknown_key(error["loc"][-1], known or [])
+    message = _expected(error)
+    if kind == "union_tag_invalid":
+        return message + _did_you_mean(ctx.get("tag"), ctx.get("expected_tags", ""))
+    if "input" in error and kind not in ("missing", "union_tag_not_found"):
+        if not (kind == "value_error" and isinstance(error["input"], dict)):  # the mapping itself
+            message += f", found {_yaml_text(error['input'])}"
+    if kind == "literal_error":
+        message += _did_you_mean(error.get("input"), ctx.get("expected", ""))
+    return message
+
+
 def _describe(error: dict, data, doc: YamlDocument | None) -> SceneIssue:
     path = _data_path(data, error["loc"])
-    message = _expected(error)
-    if error["type"] == "extra_forbidden":
-        model = _model_at(path[:-1], data)
-        known = sorted(model.model_fields) if model else []
-        close = difflib.get_close_matches(str(path[-1]), known, n=1)
-        message = f"unknown key '{path[-1]}'" + (f"; did you mean '{close[0]}'?" if close else "")
-        if known:
-            message += f" (allowed: {', '.join(known)})"
-    elif "input" in error and error["type"] not in ("missing", "union_tag_not_found"):
-        message += f", found {error['input']!r}"
+    kind, found = error["type"], error.get("input")
+    known = None
+    if kind == "union_tag_not_found":
+        names = [p for p in path if isinstance(p, str)]
+        tags = {"obstacles": "'sphere', 'plane', 'box', 'capsule'", "motion": "'orbit', 'oscillate', 'keyframes'"}
+        message = f"missing 'type'; expected one of {tags.get(names[-1] if names else '', repr('particles') + ', ' + repr('cloth'))}"
+    else:
+        if kind == "extra_forbidden":
+            model = _model_at(path[:-1], data)
+            known = sorted(model.model_fields) if model else []
+        message = _error_message(error, known)
+    # a vector of the wrong length: one message at the vector, not one per missing coordinate
+    is_short = kind == "missing" and path and isinstance(path[-1], int)
+    if is_short or kind in ("too_long", "tuple_type") and error.get("ctx", {}).get("field_type", "Tuple") == "Tuple":
+        vector_path = path[:-1] if is_short else path
+        vector = _annotation_at(vector_path, data)
+        if typing.get_origin(vector) is tuple and Ellipsis not in typing.get_args(vector):
+            path, size = vector_path, len(typing.get_args(vector))
+            found = _value_at(data, path)
+            count = f"{len(found)}: " if isinstance(found, (list, tuple)) else ""
+            message = f"expected a list of {size} numbers, found {count}{_yaml_text(found)}"
     pos = doc.position(path) if doc else None
     return SceneIssue(format_path(path), message, doc.file if doc else None, *(pos or (None, None)))
 
 
+def _value_at(data, path):
+    for part in path:
+        if not (isinstance(data, (dict, list)) and _has(data, part)):
+            return None
+        data = data[part]
+    return data
+
+
 def _semantic_issues(scene: Scene) -> list[tuple[tuple, str]]:
-    """Checks that need more than one key: indices in range, distinct ends, pins."""
+    """Checks that need more than one key or a registry: indices in range, distinct ends, pins, plugins."""
+    return _checks(list(enumerate(scene.bodies)), scene.integrator, list(enumerate(scene.constraints)))
+
+
+def _partial_semantic_issues(data: dict, errors: list[dict]) -> list[tuple[tuple, str]]:
+    """The checks of :func:`_semantic_issues` on each body, the integrator and each constraint that
+    passed pydantic, so a file's errors all come at once."""
+    from pydantic import TypeAdapter
+
+    locs = [tuple(e["loc"]) for e in errors]
+
+    def valid_items(key, adapter):
+        raw = data.get(key, [])
+        if not isinstance(raw, list) or (key,) in locs:
+            return []
+        out = []
+        for k, item in enumerate(raw):
+            if not any(loc[:2] == (key, k) for loc in locs):
+                try:
+                    out.append((k, adapter.validate_python(item)))
+                except ValidationError:
+                    pass
+        return out
+
+    integrator = None
+    if not any(loc[:1] == ("integrator",) for loc in locs):
+        integrator = TypeAdapter(IntegratorChoice).validate_python(data.get("integrator", "symplectic_euler"))
+    return _checks(valid_items("bodies", TypeAdapter(Body)), integrator,
+                   valid_items("constraints", TypeAdapter(ConstraintSpec)))
+
+
+def _checks(bodies: list[tuple[int, Any]], integrator, constraints: list[tuple[int, ConstraintSpec]]):
+    issues = [issue for b, body in bodies for issue in _body_issues(b, body)]
+    if integrator is not None:
+        issues += _integrator_issues(integrator)
+    return issues + _constraint_issues(constraints)
+
+
+def _integrator_issues(spec: str | IntegratorSpec) -> list[tuple[tuple, str]]:
+    """Resolve the integrator through the registry and check its parameters against its constructor."""
+    from . import _INTEGRATORS  # the registry lives in the package, which imports this module
+    from .plugins import PluginError
+
+    name, params = (spec, {}) if isinstance(spec, str) else (spec.name, spec.params)
+    try:
+        cls = _INTEGRATORS.get(name)
+    except PluginError as exc:
+        return [(("integrator",) if isinstance(spec, str) else ("integrator", "name"), str(exc))]
+    try:
+        parameters = inspect.signature(cls).parameters.values()
+    except (TypeError, ValueError):
+        return []
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
+        return []
+    accepted = [p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    takes = f"its parameters: {', '.join(accepted)}" if accepted else "it takes none"
     issues = []
-    for b, body in enumerate(scene.bodies):
-        if isinstance(body, ParticlesBody):
-            n = len(body.particles)
-            for s, spring in enumerate(body.springs):
-                for end in ("i", "j"):
-                    if getattr(spring, end) >= n:
-                        issues.append((("bodies", b, "springs", s, end),
-                                       f"particle index {getattr(spring, end)} out of range (body has {n})"))
-                if spring.i == spring.j:
-                    issues.append((("bodies", b, "springs", s, "j"), "a spring needs two distinct particles"))
-                elif spring.rest_length is None and max(spring.i, spring.j) < n:
-                    pi, pj = body.particles[spring.i].position, body.particles[spring.j].position
-                    if sum((a - c) ** 2 for a, c in zip(pi, pj)) == 0.0:
-                        issues.append((("bodies", b, "springs", s),
-                                       "the ends start at the same position: give a rest_length"))
+    for key in params:
+        if key not in accepted:
+            close = difflib.get_close_matches(key, accepted, n=1)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
+            issues.append((("integrator", key), f"integrator '{name}' has no parameter '{key}'{hint} ({takes})"))
+    return issues
+
+
+def _body_issues(b: int, body) -> list[tuple[tuple, str]]:
+    issues = []
+    if isinstance(body, ParticlesBody):
+        n = len(body.particles)
+        for s, spring in enumerate(body.springs):
+            for end in ("i", "j"):
+                if getattr(spring, end) >= n:
+                    issues.append((("bodies", b, "springs", s, end),
+                                   f"particle index {getattr(spring, end)} out of range (body has {n})"))
+            if spring.i == spring.j:
+                issues.append((("bodies", b, "springs", s, "j"), "a spring needs two distinct particles"))
+            elif spring.rest_length is None and max(spring.i, spring.j) < n:
+                pi, pj = body.particles[spring.i].position, body.particles[spring.j].position
+                if sum((a - c) ** 2 for a, c in zip(pi, pj)) == 0.0:
+                    issues.append((("bodies", b, "springs", s),
+                                   "the ends start at the same position: give a rest_length"))
+        for k, particle in enumerate(body.particles):
+            if particle.motion is not None and not particle.pinned:
+                issues.append((("bodies", b, "particles", k, "motion"),
+                               "a motion moves pinned particles only: add 'pinned: true'"))
+    else:
+        for p, pin in enumerate(body.pins):
+            if isinstance(pin, int) and pin >= body.count:
+                issues.append((("bodies", b, "pins", p),
+                               f"particle index {pin} out of range (cloth has {body.count})"))
+            if isinstance(pin, PinGroup):
+                for q, item in enumerate(pin.items):
+                    if isinstance(item, int) and item >= body.count:
+                        where = ("bodies", b, "pins", p, "at") + ((q,) if isinstance(pin.at, list) else ())
+                        issues.append((where, f"particle index {item} out of range (cloth has {body.count})"))
+    return issues
+
+
+def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]]) -> list[tuple[tuple, str]]:
+    """Resolve each constraint plugin and check its parameters against its ``params_model``."""
+    from . import _CONSTRAINTS  # the registry lives in the package, which imports this module
+    from .plugins import PluginError
+
+    issues = []
+    relaxations = [k for k, spec in constraints if spec.type == "relaxation"]
+    issues += [(("constraints", k, "type"), "only one 'relaxation' entry is allowed") for k in relaxations[1:]]
+    for k, spec in constraints:
+        if spec.type == "relaxation":
+            model, params = RelaxationSpec, {"type": "relaxation", **spec.params}
         else:
-            for p, pin in enumerate(body.pins):
-                if isinstance(pin, int) and pin >= body.count:
-                    issues.append((("bodies", b, "pins", p),
-                                   f"particle index {pin} out of range (cloth has {body.count})"))
+            try:
+                model, params = getattr(_CONSTRAINTS.get(spec.type), "params_model", None), spec.params
+            except PluginError as exc:
+                issues.append((("constraints", k, "type"), str(exc)))
+                continue
+        if model is None:
+            continue
+        try:
+            model.model_validate(params)
+        except ValidationError as exc:
+            for error in exc.errors():
+                known = ["type", *sorted(name for name in model.model_fields if name != "type")]
+                message = _error_message(error, known)
+                issues.append((("constraints", k, *error["loc"]), message))
     return issues
 
 
@@ -446,8 +824,12 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
         data = source
     if not isinstance(data, dict):
         pos = doc.position(()) if doc else (None, None)
-        raise SceneError([SceneIssue("", f"a scene must be a mapping of keys, found {type(data).__name__}",
+        found = {list: "a list", str: "text", int: "a number", float: "a number", bool: "true or false"}
+        raise SceneError([SceneIssue("", "a scene must be a mapping of keys such as 'dt:' and 'bodies:', found "
+                                         f"{found.get(type(data), type(data).__name__)}",
                                      doc.file if doc else None, *pos)])
+    if doc is not None:
+        data = _plugin_paths_relative_to(data, Path(doc.file).resolve().parent)
     if overrides:
         from .overrides import apply_overrides
 
@@ -455,12 +837,41 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
     try:
         scene = Scene.model_validate(data)
     except ValidationError as exc:
-        raise SceneError([_describe(e, data, doc) for e in exc.errors()]) from None
-    problems = _semantic_issues(scene)
-    if problems:
-        raise SceneError([SceneIssue(format_path(p), m, doc.file if doc else None,
-                                     *((doc.position(p) if doc else None) or (None, None)))
-                          for p, m in problems])
+        issues = [_describe(e, data, doc) for e in exc.errors()]
+        problems = _partial_semantic_issues(data, exc.errors())
+    else:
+        issues, problems = [], _semantic_issues(scene)
+    issues += [SceneIssue(format_path(p), m, doc.file if doc else None,
+                          *((doc.position(p) if doc else None) or (None, None))) for p, m in problems]
+    if issues:
+        issues = list(dict.fromkeys(issues))  # a short vector is reported once, not per missing item
+        if doc is not None:
+            issues.sort(key=lambda i: (i.line or 0, i.column or 0))
+        raise SceneError(issues)
     if doc is not None and scene.name is None:
         scene = scene.model_copy(update={"name": Path(doc.file).stem})
     return scene
+
+
+def _relative_to(spec, folder: Path):
+    """``./ralston.py[:Class]`` written in a scene file means a file next to the scene, not in the current folder."""
+    if not isinstance(spec, str):
+        return spec
+    file, sep, attr = spec.rpartition(":") if ":" in spec else (spec, "", "")
+    if not (file.endswith(".py") or "/" in file) or Path(file).expanduser().is_absolute():
+        return spec  # an id or an import path
+    return f"{folder / file}{sep}{attr}"
+
+
+def _plugin_paths_relative_to(data: dict, folder: Path) -> dict:
+    """A copy of ``data`` with the plugin file paths (integrator, constraint types) resolved from ``folder``."""
+    data = dict(data)
+    integrator = data.get("integrator")
+    if isinstance(integrator, dict) and "name" in integrator:
+        data["integrator"] = {**integrator, "name": _relative_to(integrator["name"], folder)}
+    elif integrator is not None:
+        data["integrator"] = _relative_to(integrator, folder)
+    if isinstance(data.get("constraints"), list):
+        data["constraints"] = [{**c, "type": _relative_to(c["type"], folder)} if isinstance(c, dict) and "type" in c
+                               else c for c in data["constraints"]]
+    return data

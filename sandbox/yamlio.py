@@ -107,6 +107,23 @@ def _build(loader, node, path, positions, file):
     return loader.construct_object(node, deep=True)
 
 
+_UNCLOSED = {"flow sequence": "is a ']' missing?", "flow mapping": "is a '}' missing?",
+             "quoted scalar": "is a closing quote missing?"}
+
+
+def _syntax_message(exc: yaml.MarkedYAMLError) -> str:
+    """PyYAML's message with where the unclosed bracket or quote began and a hint at the usual cause."""
+    message = f"invalid YAML: {exc.problem or exc.context}"
+    if exc.problem and exc.context and exc.context_mark is not None:
+        hint = next((h for what, h in _UNCLOSED.items() if what in exc.context), "")
+        message += f" ({exc.context} that starts on line {exc.context_mark.line + 1}{': ' + hint if hint else ''})"
+    if "'\\t'" in (exc.problem or ""):
+        message += "; indent with spaces, YAML does not allow tabs"
+    elif "mapping values are not allowed" in (exc.problem or ""):
+        message += "; check the indentation of this line, or quote a value that contains ': '"
+    return message
+
+
 def load_yaml(source: str | Path, *, text: str | None = None) -> YamlDocument:
     """Read a YAML file (or ``text`` attributed to ``source``) into a :class:`YamlDocument`.
 
@@ -128,7 +145,7 @@ def load_yaml(source: str | Path, *, text: str | None = None) -> YamlDocument:
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line, col = (mark.line + 1, mark.column + 1) if mark else (None, None)
-        raise YamlError(f"invalid YAML: {exc.problem or exc.context}", file, line, col) from None
+        raise YamlError(_syntax_message(exc), file, line, col) from None
     finally:
         loader.dispose()
     return YamlDocument(data, file, positions)

@@ -178,7 +178,8 @@ def test_integrator_parameters_from_scene_reach_the_constructor(tmp_path):
         """))
     sim = sandbox.Simulation({**cloth(), "integrator": {"name": f"{plugin}:ScaledEuler", "scale": 0.5}})
     assert sim.integrator.scale == 0.5
-    with pytest.raises(sandbox.SceneError, match="bad parameters"):
+    with pytest.raises(sandbox.SceneError, match=r"integrator 'scaled_euler' has no parameter 'stiff' "
+                                                 r"\(its parameters: scale\)"):
         sandbox.Simulation({**cloth(), "integrator": {"name": "scaled_euler", "stiff": 2}})
 
 
