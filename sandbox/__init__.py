@@ -36,7 +36,10 @@ _INTEGRATORS = Registry("integrator", Integrator, {
     "velocity_verlet": "integrators.verlet:VelocityVerlet",
 }, group="cloth_sandbox.integrators")
 
-_CONSTRAINTS = Registry("constraint", Constraint, {}, group="cloth_sandbox.constraints")
+_CONSTRAINTS = Registry("constraint", Constraint, {
+    "distance": "constraints.distance:Distance",
+    "collision": "constraints.collision:Collision",
+}, group="cloth_sandbox.constraints")
 
 register_integrator = _INTEGRATORS.register
 register_constraint = _CONSTRAINTS.register

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .scene import ClothBody, ParticlesBody, Scene
+from .scene import ClothBody, ParticlesBody, PinGroup, Scene
 
 __all__ = ["BodyLayout", "SystemArrays", "build_arrays", "cloth_pin_indices",
            "STRUCTURAL", "SHEAR", "BENDING", "EXPLICIT", "FAMILY_NAMES"]
@@ -79,7 +79,8 @@ def cloth_pin_indices(body: ClothBody, pins=None) -> list[int]:
     }
     out: list[int] = []
     for pin in body.pins if pins is None else pins:
-        out.extend(named[pin] if isinstance(pin, str) else [pin])
+        for item in pin.items if isinstance(pin, PinGroup) else [pin]:
+            out.extend(named[item] if isinstance(item, str) else [item])
     return sorted(set(out))
 
 

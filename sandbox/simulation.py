@@ -8,7 +8,10 @@ import numpy as np
 
 from . import runtime
 from .build import build_arrays
+from .constraint import ConstraintSolver
 from .integrator import Integrator
+from .motion import PinDriver, pin_groups
+from .obstacles import obstacles_from_scene
 from .plugins import PluginError
 from .scene import Scene, SceneError, SceneIssue, load_scene
 from .system import ParticleSystem
@@ -64,6 +67,10 @@ class Simulation:
         self._generation = runtime.generation
         self._registry = _INTEGRATORS
         self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
+        #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``state_at(t)`` gives each pose)
+        self.obstacles = obstacles_from_scene(self.scene)
+        self._pins = PinDriver(self.system, pin_groups(self.scene, self.system.arrays))
+        self.solver = self._build_solver()
         #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
         self.wind = Wind(self.scene.wind)
         self.system.force_terms.append(self.wind)
@@ -93,6 +100,27 @@ class Simulation:
         instance.bind(self.system)
         self.integrator = instance
 
+    def _build_solver(self) -> ConstraintSolver:
+        from . import _CONSTRAINTS
+
+        instances = []
+        for k, spec in enumerate(self.scene.constraints):
+            if spec.type == "relaxation":
+                continue
+            try:
+                instances.append(_CONSTRAINTS.get(spec.type)(**spec.params))
+            except (PluginError, TypeError, ValueError) as exc:
+                raise SceneError([SceneIssue(f"constraints[{k}]", f"cannot use '{spec.type}': {exc}")]) from None
+        if self.obstacles:  # collisions come last, so no particle ends a step inside an obstacle
+            instances.append(_CONSTRAINTS.get("collision")(obstacles=self.obstacles))
+        relax = self.scene.relaxation
+        solver = ConstraintSolver(instances, relax.iterations, relax.tolerance, relax.method, relax.omega)
+        try:
+            solver.bind(self.system)
+        except ValueError as exc:
+            raise SceneError([SceneIssue("constraints", str(exc))]) from None
+        return solver
+
     def set_integrator(self, spec, **params) -> None:
         """Switch the integrator mid-run; positions, velocities and time are kept."""
         self._check_alive()
@@ -110,15 +138,46 @@ class Simulation:
         return self.system.time
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` steps of ``self.dt``."""
+        """Advance ``n`` steps of ``self.dt``.
+
+        Each step: moving pins and obstacles take their pose, the integrator
+        steps, pins are placed on their path, then the constraints are
+        projected and the velocities fixed (see :mod:`sandbox.constraint`).
+        """
         self._check_alive()
         system, integrator, dt = self.system, self.integrator, float(self.dt)
+        pins, solver = self._pins, self.solver
         for _ in range(int(n)):
+            t = system.time
+            if pins:
+                pins.drive(system, t, dt)
+            if solver:
+                solver.begin_step(system, t, dt)
             integrator.step(system, dt)
+            if pins:
+                pins.place(system, dt)
+            if solver:
+                solver.project(system, dt)
             system.time += dt
             self.steps += 1
             if self.steps % self.check_interval == 0:
                 self.check_divergence()
+
+    @property
+    def constraint_residual(self) -> float:
+        """The largest constraint violation at the current positions [m] (0 without constraints).
+
+        Distance constraints report ``max ||d| - l0|`` (or the excess over the
+        stretch limit), obstacles the deepest penetration of their margin. A
+        reduction on the device, run when read.
+        """
+        self._check_alive()
+        return self.solver.residual(self.system)
+
+    @property
+    def constraint_iterations(self) -> int:
+        """Relaxation passes run in the last step (fewer than ``iterations`` when the tolerance was met)."""
+        return self.solver.iterations_used
 
     def check_divergence(self) -> None:
         """Raise :class:`Diverged` if the state is not finite or the energy ran away."""

@@ -1,0 +1,220 @@
+"""Obstacle collision: a repulsion force, position projection and Coulomb friction.
+
+Both mechanisms of the lecture, each switchable per obstacle:
+
+- **repulsion**: a penalty force along the outward normal ``n`` of the
+  surface, ``f = m (stiffness * depth - damping * v_n) n`` while a particle is
+  closer than ``margin`` (``depth = margin - distance``, ``v_n`` the approach
+  speed relative to the surface, the force never pulls). It is a
+  :class:`~sandbox.ForceTerm`, so every acceleration evaluation (each RK stage)
+  sees it.
+- **projection**: in every relaxation pass a particle inside the margin is
+  pushed out along the normal. After the passes, **friction** removes the
+  tangential motion relative to the surface, limited Coulomb-style by
+  ``friction`` times the total normal push of the step (static friction when
+  the cone holds, kinetic otherwise): for a particle resting under gravity
+  the push is ``g dt^2`` per step, which gives a deceleration ``friction g``.
+
+Geometry is evaluated in each obstacle's body frame, ``q = R^T (x - c)``, so a
+turning box stays a box. Moving obstacles take their pose at the end of the
+step for the forces and the projection; friction compares against their
+pose at the start (the surface carries resting particles along).
+"""
+
+import numpy as np
+import taichi as ti
+
+from sandbox import Constraint, ForceTerm, register_constraint
+from sandbox.obstacles import BOX, CAPSULE, PLANE, SPHERE
+
+__all__ = ["Collision"]
+
+
+@register_constraint("collision")
+@ti.data_oriented
+class Collision(Constraint, ForceTerm):
+    """Collision with the scene's obstacles: repulsion force, projection, Coulomb friction.
+
+    Added by the simulation when the scene has obstacles (the core builds the
+    :class:`~sandbox.obstacles.Obstacle` list and passes it in).
+
+    Args:
+        obstacles: :class:`~sandbox.obstacles.Obstacle` objects.
+    """
+
+    def __init__(self, obstacles=()):
+        self.obstacles = list(obstacles)
+
+    # -- set-up ---------------------------------------------------------------
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        obs, fp = self.obstacles, system.dtype
+        m = max(len(obs), 1)
+        self.count = len(obs)
+        self.kind = ti.field(ti.i32, m)
+        self.projects = ti.field(ti.i32, m)
+        self.center, self.center_prev = ti.Vector.field(3, fp, m), ti.Vector.field(3, fp, m)
+        self.rot, self.rot_prev = ti.Matrix.field(3, 3, fp, m), ti.Matrix.field(3, 3, fp, m)
+        self.axis, self.half = ti.Vector.field(3, fp, m), ti.Vector.field(3, fp, m)
+        self.radius, self.margin = ti.field(fp, m), ti.field(fp, m)
+        self.stiffness, self.damping, self.friction = ti.field(fp, m), ti.field(fp, m), ti.field(fp, m)
+        # per particle and step: total normal push of the projection, and the obstacle touched
+        self.push = ti.field(fp, system.n)
+        self.contact = ti.field(ti.i32, system.n)
+        self.inv_dt = 0.0
+        if obs:
+            f = system.to_float
+            self.kind.from_numpy(np.array([o.kind for o in obs], dtype=np.int32))
+            self.projects.from_numpy(np.array([o.spec.projection for o in obs], dtype=np.int32))
+            self.axis.from_numpy(f([o.axis for o in obs]))
+            self.half.from_numpy(f([o.half for o in obs]))
+            for field, key in ((self.radius, "radius"), (self.margin, "margin"), (self.stiffness, "stiffness"),
+                               (self.damping, "damping"), (self.friction, "friction")):
+                field.from_numpy(f([getattr(o, key) if key == "radius" else getattr(o.spec, key) for o in obs]))
+            self._poses(0.0, 0.0)
+            if any(o.spec.stiffness > 0 or o.spec.damping > 0 for o in obs):
+                system.force_terms.append(self)
+        self.contact.fill(-1)
+
+    def _poses(self, t_prev: float, t: float) -> None:
+        # fields, not kernel arguments: vector-typed arguments freeze their precision at import
+        f = self.system.to_float
+        for time, center, rot in ((t_prev, self.center_prev, self.rot_prev), (t, self.center, self.rot)):
+            poses = [o.state_at(time) for o in self.obstacles]
+            center.from_numpy(f([pose.center for pose in poses]))
+            rot.from_numpy(f([pose.rotation for pose in poses]))
+
+    # -- geometry -------------------------------------------------------------
+
+    @ti.func
+    def _distance(self, o, q):
+        """Signed distance and outward normal in the body frame, packed as (n_x, n_y, n_z, d)."""
+        kind, axis, half, radius = self.kind[o], self.axis[o], self.half[o], self.radius[o]
+        n = ti.Vector([0.0, 1.0, 0.0], dt=self.system.dtype)
+        d = ti.cast(0.0, self.system.dtype)
+        if kind == SPHERE:
+            length = q.norm()
+            d = length - radius
+            if length > 1e-12:
+                n = q / length
+        elif kind == PLANE:
+            n = axis
+            d = q.dot(axis)
+        elif kind == BOX:
+            e = ti.abs(q) - half
+            outside = ti.max(e, 0.0)
+            length = outside.norm()
+            if length > 0:
+                d = length
+                n = (q - ti.math.clamp(q, -half, half)) / length
+            else:  # inside: leave through the nearest face
+                c = 0
+                for k in ti.static(range(1, 3)):
+                    if e[k] > e[c]:
+                        c = k
+                d = e[c]
+                n = ti.Vector.zero(self.system.dtype, 3)
+                n[c] = 1.0 if q[c] >= 0 else -1.0
+        elif kind == CAPSULE:
+            s = ti.math.clamp(q.dot(axis), -half[0], half[0])
+            r = q - s * axis
+            length = r.norm()
+            d = length - radius
+            if length > 1e-12:
+                n = r / length
+        return ti.Vector([n[0], n[1], n[2], d], dt=self.system.dtype)
+
+    # -- repulsion force --------------------------------------------------------
+
+    @ti.kernel
+    def _repel(self, x: ti.template(), v: ti.template(), a: ti.template(), count: ti.i32, inv_dt: float):
+        for p in x:
+            if self.system.inv_mass[p] > 0:
+                for o in range(count):
+                    q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                    nd = self._distance(o, q)
+                    depth = self.margin[o] - nd[3]
+                    if depth > 0:
+                        n = self.rot[o] @ ti.Vector([nd[0], nd[1], nd[2]])
+                        # velocity of the surface point under the particle over the step
+                        u = (x[p] - (self.center_prev[o] + self.rot_prev[o] @ q)) * inv_dt
+                        # f / m = (stiffness depth - damping v_n) n, never pulling
+                        fn = self.stiffness[o] * depth - self.damping[o] * (v[p] - u).dot(n)
+                        if fn > 0:
+                            a[p] += fn * n
+
+    def add_acceleration(self, system, x, v, a, t: float) -> None:
+        self._repel(x, v, a, self.count, self.inv_dt)
+
+    # -- projection and friction --------------------------------------------------
+
+    def begin_step(self, system, t: float, dt: float) -> None:
+        self.inv_dt = 1.0 / dt
+        if any(obstacle.moving for obstacle in self.obstacles):
+            self._poses(t, t + dt)
+        self._clear()
+
+    @ti.kernel
+    def _clear(self):
+        for p in self.push:
+            self.push[p] = 0.0
+            self.contact[p] = -1
+
+    @ti.kernel
+    def _project(self, x: ti.template(), count: ti.i32):
+        for p in x:
+            if self.system.inv_mass[p] > 0:
+                for o in range(count):
+                    if self.projects[o]:
+                        q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                        nd = self._distance(o, q)
+                        depth = self.margin[o] - nd[3]
+                        if depth > 0:  # out along the normal, onto the margin
+                            x[p] += self.rot[o] @ (depth * ti.Vector([nd[0], nd[1], nd[2]]))
+                            self.push[p] += depth
+                            self.contact[p] = o
+
+    @ti.kernel
+    def _friction(self, x: ti.template(), x_start: ti.template()):
+        for p in x:
+            o = self.contact[p]
+            if o >= 0 and self.friction[o] > 0:
+                q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                nd = self._distance(o, q)
+                n = ti.Vector([nd[0], nd[1], nd[2]])
+                # displacement over the step relative to the surface, in the body frame
+                step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
+                tangential = step - step.dot(n) * n
+                length = tangential.norm()
+                cone = self.friction[o] * self.push[p]
+                if length > 0:
+                    q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
+                    nd = self._distance(o, q)
+                    depth = self.margin[o] - nd[3]
+                    if depth > 0:
+                        q += depth * ti.Vector([nd[0], nd[1], nd[2]])
+                    x[p] = self.center[o] + self.rot[o] @ q
+
+    @ti.kernel
+    def _penetration(self, x: ti.template(), count: ti.i32) -> float:
+        worst = 0.0
+        for p in x:
+            if self.system.inv_mass[p] > 0:
+                for o in range(count):
+                    if self.projects[o]:
+                        q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                        ti.atomic_max(worst, self.margin[o] - self._distance(o, q)[3])
+        return worst
+
+    def project(self, system, dt: float) -> None:
+        if self.count:
+            self._project(system.x, self.count)
+
+    def finish_step(self, system, dt: float, x_start, x_free) -> None:
+        if self.count:
+            self._friction(system.x, x_start)
+
+    def residual(self, system) -> float:
+        """The deepest penetration of the margin by a free particle [m]."""
+        return float(self._penetration(system.x, self.count)) if self.count else 0.0

@@ -1,0 +1,223 @@
+"""Distance constraints: the lecture's Verlet projection on springs or particle pairs.
+
+For a pair ``(i, j)`` with rest length ``l0``, ``d = x_j - x_i``,
+``r = d / |d|`` and violation ``C = |d| - l0`` (or ``max(|d| - (1 + s) l0, 0)``
+for the max-stretch inequality), one projection moves
+
+    x_i += w_i / (w_i + w_j) * C * r,    x_j -= w_j / (w_i + w_j) * C * r
+
+with inverse masses ``w``: half the violation each for equal masses, none for
+a pinned end, and the centre of mass stays where it is.
+
+Gauss–Seidel applies each correction at once. The pairs are coloured on the
+host (greedily, so that no two pairs of a colour share a particle); each
+colour is one parallel loop, the colours run in order. That is Gauss–Seidel
+in colour order, race-free on every backend and the same bit for bit, run to
+run. Jacobi computes every pair's correction from the same positions, then
+each particle moves by ``omega`` times the average of its active corrections
+(Macklin et al., "Unified particle physics for real-time applications",
+SIGGRAPH 2014, sec. 4.2), gathered over a CSR adjacency (no atomics).
+"""
+
+from typing import Annotated, Literal, Union
+
+import numpy as np
+import taichi as ti
+from pydantic import BaseModel, ConfigDict, Field, Strict
+
+from sandbox import Constraint, register_constraint
+from sandbox.build import FAMILY_NAMES
+
+__all__ = ["Distance", "DistanceParams", "colour_pairs"]
+
+Family = Literal["all", "structural", "shear", "bending", "explicit"]
+
+
+class DistanceParams(BaseModel):
+    """Scene keys of ``{type: distance}``."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    springs: Union[Family, list[Family]] = Field(
+        "all", description="which springs are constrained: all, or cloth families structural, shear, "
+                           "bending, or explicit (the springs of particle bodies); one or a list")
+    body: Union[str, Annotated[int, Strict(), Field(ge=0)], None] = Field(
+        None, description="only the springs of this body (name or index); default: every body")
+    pairs: list[tuple[Annotated[int, Strict(), Field(ge=0)], Annotated[int, Strict(), Field(ge=0)]]] | None = Field(
+        None, description="explicit particle pairs (global indices) instead of springs; "
+                          "rest length: their initial distance")
+    max_stretch: Annotated[float, Strict(), Field(ge=0)] | None = Field(
+        None, description="inequality |xi - xj| <= (1 + max_stretch) l0 instead of |xi - xj| = l0")
+
+
+def colour_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
+    """Greedy colouring: pairs of one colour share no particle. Returns a colour per pair."""
+    used = [0] * n  # bit c set: particle already touched by colour c
+    colours = np.empty(len(pairs), dtype=np.int64)
+    for k, (i, j) in enumerate(pairs.tolist()):
+        taken = used[i] | used[j]
+        c = (~taken & (taken + 1)).bit_length() - 1  # lowest free colour
+        colours[k] = c
+        used[i] |= 1 << c
+        used[j] |= 1 << c
+    return colours
+
+
+@register_constraint("distance")
+@ti.data_oriented
+class Distance(Constraint):
+    """Distance projection on springs or pairs: |xi - xj| = l0, or <= (1 + max_stretch) l0."""
+
+    params_model = DistanceParams
+
+    def __init__(self, springs="all", body=None, pairs=None, max_stretch=None):
+        params = DistanceParams(springs=springs, body=body, pairs=pairs, max_stretch=max_stretch)
+        self.families = [params.springs] if isinstance(params.springs, str) else list(params.springs)
+        self.body, self.pairs, self.max_stretch = params.body, params.pairs, params.max_stretch
+
+    # -- set-up ---------------------------------------------------------------
+
+    def _select(self, arrays) -> tuple[np.ndarray, np.ndarray]:
+        """The constrained pairs (global indices) and their rest lengths."""
+        n = len(arrays.positions)
+        if self.pairs is not None:
+            pairs = np.array(self.pairs, dtype=np.int64).reshape(-1, 2)
+            if len(pairs) and pairs.max() >= n:
+                raise ValueError(f"pair index {int(pairs.max())} out of range (the scene has {n} particles)")
+            if np.any(pairs[:, 0] == pairs[:, 1]):
+                raise ValueError("a distance pair needs two distinct particles")
+            rest = np.linalg.norm(arrays.positions[pairs[:, 1]] - arrays.positions[pairs[:, 0]], axis=1)
+            return pairs, rest
+        keep = np.ones(len(arrays.springs), dtype=bool)
+        if "all" not in self.families:
+            keep &= np.isin(arrays.family, [FAMILY_NAMES.index(f) for f in self.families])
+        if self.body is not None:
+            layouts = [b for b in arrays.bodies if self.body in (b.index, b.name)]
+            if not layouts:
+                names = ", ".join(b.name for b in arrays.bodies)
+                raise ValueError(f"no body '{self.body}' (bodies: {names})")
+            in_body = np.zeros_like(keep)
+            in_body[layouts[0].first_spring:layouts[0].first_spring + layouts[0].spring_count] = True
+            keep &= in_body
+        return arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep]
+
+    def bind(self, system) -> None:
+        super().bind(system)
+        pairs, rest = self._select(system.arrays)
+        colours = colour_pairs(pairs, system.n)
+        order = np.argsort(colours, kind="stable")
+        pairs, rest = pairs[order], rest[order]
+        self.count = len(pairs)
+        self.bounds = np.searchsorted(colours[order], np.arange(colours.max() + 2 if self.count else 1)).tolist()
+        m = max(self.count, 1)
+        self.ends = ti.Vector.field(2, ti.i32, m)
+        self.rest = ti.field(system.dtype, m)
+        if self.count:
+            self.ends.from_numpy(pairs.astype(np.int32))
+            self.rest.from_numpy(system.to_float(rest))
+        if self.relaxation == "jacobi":
+            self._bind_jacobi(system, pairs)
+
+    def _bind_jacobi(self, system, pairs):
+        m = max(self.count, 1)
+        self.delta = ti.Vector.field(3, system.dtype, m)
+        self.active = ti.field(ti.i32, m)
+        owner = np.concatenate([pairs[:, 0], pairs[:, 1]])
+        which = np.concatenate([np.arange(self.count)] * 2)
+        sign = np.concatenate([np.ones(self.count), -np.ones(self.count)])
+        order = np.lexsort((which, owner))
+        start = np.zeros(system.n + 1, dtype=np.int64)
+        np.add.at(start, owner + 1, 1)
+        self.adj_start = ti.field(ti.i32, system.n + 1)
+        self.adj_pair = ti.field(ti.i32, max(2 * self.count, 1))
+        self.adj_sign = ti.field(system.dtype, max(2 * self.count, 1))
+        self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
+        if self.count:
+            self.adj_pair.from_numpy(which[order].astype(np.int32))
+            self.adj_sign.from_numpy(system.to_float(sign[order]))
+
+    # -- kernels ----------------------------------------------------------------
+
+    @ti.func
+    def _violation(self, k, length, limit, inequality):
+        """C = |d| - l0, or max(|d| - limit l0, 0) for the inequality."""
+        c = length - self.rest[k]
+        if inequality:
+            c = ti.max(length - limit * self.rest[k], 0.0)
+        return c
+
+    @ti.kernel
+    def _gauss_seidel(self, x: ti.template(), limit: float, inequality: ti.i32):
+        w = ti.static(self.system.inv_mass)
+        for colour in ti.static(range(len(self.bounds) - 1)):
+            for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
+                i, j = self.ends[k][0], self.ends[k][1]
+                w_sum = w[i] + w[j]
+                d = x[j] - x[i]
+                length = d.norm()
+                if w_sum > 0 and length > 1e-12:
+                    # x_i += w_i / (w_i + w_j) C r ;  x_j -= w_j / (w_i + w_j) C r
+                    step = self._violation(k, length, limit, inequality) / (w_sum * length) * d
+                    if w[i] > 0:
+                        x[i] += w[i] * step
+                    if w[j] > 0:
+                        x[j] -= w[j] * step
+
+    @ti.kernel
+    def _jacobi_corrections(self, x: ti.template(), count: ti.i32, limit: float, inequality: ti.i32):
+        w = ti.static(self.system.inv_mass)
+        for k in range(count):
+            i, j = self.ends[k][0], self.ends[k][1]
+            w_sum = w[i] + w[j]
+            d = x[j] - x[i]
+            length = d.norm()
+            self.delta[k] = ti.Vector.zero(self.system.dtype, 3)
+            self.active[k] = 0
+            if w_sum > 0 and length > 1e-12:
+                c = self._violation(k, length, limit, inequality)
+                if c != 0:
+                    self.delta[k] = c / (w_sum * length) * d
+                    self.active[k] = 1
+
+    @ti.kernel
+    def _jacobi_apply(self, x: ti.template(), omega: float):
+        w = ti.static(self.system.inv_mass)
+        for p in x:
+            if w[p] > 0:
+                total = ti.Vector.zero(self.system.dtype, 3)
+                active = 0
+                for e in range(self.adj_start[p], self.adj_start[p + 1]):
+                    k = self.adj_pair[e]
+                    if self.active[k]:
+                        total += self.adj_sign[e] * self.delta[k]
+                        active += 1
+                if active > 0:  # omega times the average of the corrections on p
+                    x[p] += omega * w[p] / active * total
+
+    @ti.kernel
+    def _worst(self, x: ti.template(), count: ti.i32, limit: float, inequality: ti.i32) -> float:
+        worst = 0.0
+        for k in range(count):
+            i, j = self.ends[k][0], self.ends[k][1]
+            ti.atomic_max(worst, ti.abs(self._violation(k, (x[j] - x[i]).norm(), limit, inequality)))
+        return worst
+
+    # -- the contract -------------------------------------------------------------
+
+    def _limit(self) -> tuple[float, int]:
+        return (1.0 + self.max_stretch, 1) if self.max_stretch is not None else (1.0, 0)
+
+    def project(self, system, dt: float) -> None:
+        if not self.count:
+            return
+        limit, inequality = self._limit()
+        if self.relaxation == "jacobi":
+            self._jacobi_corrections(system.x, self.count, limit, inequality)
+            self._jacobi_apply(system.x, self.omega)
+        else:
+            self._gauss_seidel(system.x, limit, inequality)
+
+    def residual(self, system) -> float:
+        """The largest violation |d| - l0 (or excess over the stretch limit) [m]."""
+        if not self.count:
+            return 0.0
+        return float(self._worst(system.x, self.count, *self._limit()))
