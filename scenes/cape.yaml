@@ -45,6 +45,9 @@ obstacles:
     name: ground
     point: [0.0, 0.0, 0.0]
     normal: [0.0, 1.0, 0.0]
+camera:                       # frames the carousel: the runner circles x = -1.6 m
+  position: [-1.6, 2.6, 5.0]
+  target: [-1.6, 0.6, 0.0]
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.04}
   - {type: relaxation, iterations: 10}

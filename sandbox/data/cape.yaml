@@ -1,23 +1,53 @@
-# Placeholder until scenes/cape.yaml lands (issue 3); this file must then be a copy of it.
+# Cape: the project's default scene.
+#
+# A cape pinned along its top edge to the shoulders of a runner who circles a
+# carousel: the anchor moves AND turns (an orbit with `turn: true`), speeding
+# up smoothly over the first 1.5 s. The runner's torso is a capsule obstacle
+# on the same orbit, so the cape drapes over its back and streams out behind.
+# Distance constraints keep the cloth from stretching (max 4 %); the soft
+# springs only give it body and bending.
+#
+# Try: `period: 2.5` for a wilder ride; `turn: false` (the cape keeps facing
+# one way and flaps sideways); `springs: all` in the distance constraint
+# (stiffer cloth); `method: jacobi` in the relaxation; integrator `verlet`
+# or `rk4`; a `wind:` block to blow it about.
 name: cape
-dt: 0.0005
+dt: 0.0016666666666666668   # 10 substeps per 60 Hz frame
 integrator: symplectic_euler
-drag: 0.002
+gravity: [0.0, -9.81, 0.0]
+drag: 0.0005                # [N s/m] per particle: the air slows the cape a little
 bodies:
   - type: cloth
     name: cape
-    size: [1.0, 1.4]
-    resolution: [20, 28]
-    mass: 0.5
-    position: [0.0, 1.0, 0.0]
+    size: [1.0, 1.2]
+    resolution: [28, 32]
+    mass: 0.4
+    position: [0.0, 0.9, 0.0]   # top edge at y = 1.5 m
+    orientation: vertical
     springs:
-      structural: {ks: 800.0, kd: 0.4}
-      shear: {ks: 200.0, kd: 0.1}
-      bending: {ks: 40.0, kd: 0.02}
-    pins: [top_edge]
-wind:
-  direction: [1.0, 0.0, -0.6]
-  speed: 3.0
-  coupling: 1.5
-  gust: 0.6
-  gust_frequency: 0.7
+      structural: {ks: 40.0, kd: 0.02}
+      shear: {ks: 10.0, kd: 0.01}
+      bending: {ks: 1.0, kd: 0.002}
+    pins:
+      - at: top_edge
+        motion: {type: orbit, center: [-1.6, 0.0, 0.0], axis: [0.0, 1.0, 0.0], period: 4.0,
+                 turn: true, spin_up: 1.5}
+obstacles:
+  - type: capsule
+    name: torso
+    a: [0.0, 0.55, -0.16]
+    b: [0.0, 1.35, -0.16]
+    radius: 0.14
+    margin: 0.01
+    friction: 0.3
+    motion: {type: orbit, center: [-1.6, 0.0, 0.0], axis: [0.0, 1.0, 0.0], period: 4.0, turn: true, spin_up: 1.5}
+  - type: plane
+    name: ground
+    point: [0.0, 0.0, 0.0]
+    normal: [0.0, 1.0, 0.0]
+camera:                       # frames the carousel: the runner circles x = -1.6 m
+  position: [-1.6, 2.6, 5.0]
+  target: [-1.6, 0.6, 0.0]
+constraints:
+  - {type: distance, springs: structural, max_stretch: 0.04}
+  - {type: relaxation, iterations: 10}

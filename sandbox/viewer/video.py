@@ -60,11 +60,25 @@ class Progress:
             self.stream.flush()
 
 
+_IMGUI_INI = Path("imgui.ini")
+
+
+def _remove_imgui_ini(existed_before: bool) -> None:
+    # Dear ImGui (inside GGUI) saves panel positions to ./imgui.ini, and Taichi offers no
+    # way to turn that off: don't leave one behind in the user's folder
+    if not existed_before and _IMGUI_INI.is_file():
+        _IMGUI_INI.unlink(missing_ok=True)
+
+
 def _window(title: str, size: tuple[int, int], show: bool, fps: float | None = None):
     """A GGUI window; a missing Vulkan driver becomes a :class:`~sandbox.BackendError` that says so."""
+    import atexit
+
     import taichi as ti
 
     from ..runtime import BackendError
+
+    atexit.register(_remove_imgui_ini, _IMGUI_INI.exists())
 
     try:
         kwargs = {"fps_limit": int(round(fps))} if fps else {}
