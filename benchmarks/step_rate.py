@@ -11,10 +11,12 @@ also projects velocities against a ball in the same kernel; cloth-sandbox runs
 here without obstacles, which slightly favours it.
 
 Usage: python benchmarks/step_rate.py [--arch cpu] [--integrators symplectic_euler rk4]
-       [--rounds 7] [--steps 200]
+       [--rounds 9] [--steps 200]
 
-Prints the median of ``--rounds`` timings of ``--steps`` substeps each, and the ratio
-to the baseline. A figure, not a test: the machine is shared and noisy.
+Rounds of ``--steps`` substeps alternate between the baseline and each
+candidate; it prints each one's median, min and max substeps/s and the median
+over rounds of its ratio to the baseline round next to it. A figure, not a
+test: the machine is shared and noisy.
 """
 
 import argparse
@@ -55,23 +57,19 @@ def sandbox_scene(integrator: str) -> dict:
     }
 
 
-def rate(run, steps: int, rounds: int) -> float:
-    run(steps)  # compile and warm up
+def timed(run, steps: int) -> float:
+    """Substeps per second of one round of ``steps`` substeps."""
+    t0 = time.perf_counter()
+    run(steps)
     ti.sync()
-    samples = []
-    for _ in range(rounds):
-        t0 = time.perf_counter()
-        run(steps)
-        ti.sync()
-        samples.append(steps / (time.perf_counter() - t0))
-    return statistics.median(samples)
+    return steps / (time.perf_counter() - t0)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--arch", default="cpu")
     parser.add_argument("--integrators", nargs="+", default=["symplectic_euler", "rk4"])
-    parser.add_argument("--rounds", type=int, default=7)
+    parser.add_argument("--rounds", type=int, default=9)
     parser.add_argument("--steps", type=int, default=200)
     args = parser.parse_args()
 
@@ -82,14 +80,24 @@ def main():
         for _ in range(steps):
             substep()
 
-    base = rate(run_example, args.steps, args.rounds)
-    print(f"arch={args.arch} ({backend}), 128x128 cloth, {args.rounds} rounds x {args.steps} substeps, medians")
-    print(f"{'taichi example (baseline)':32s} {base:9.0f} substeps/s   1.00x")
+    runs = {"taichi example (baseline)": run_example}
     for name in args.integrators:
         sim = sandbox.Simulation(sandbox_scene(name), arch=args.arch)
         sim.check_interval = 1 << 30  # time the physics only
-        r = rate(sim.step, args.steps, args.rounds)
-        print(f"{'cloth-sandbox ' + name:32s} {r:9.0f} substeps/s   {r / base:.2f}x")
+        runs[f"cloth-sandbox {name}"] = sim.step
+    for run in runs.values():  # compile and warm up
+        timed(run, args.steps)
+    # interleaved rounds: a slow spell of the shared machine hits every candidate alike
+    samples = {label: [] for label in runs}
+    for _ in range(args.rounds):
+        for label, run in runs.items():
+            samples[label].append(timed(run, args.steps))
+    base = samples["taichi example (baseline)"]
+    print(f"arch={args.arch} ({backend}), 128x128 cloth, {args.rounds} interleaved rounds x {args.steps} substeps")
+    print(f"{'':32s} {'median':>9s} {'min':>9s} {'max':>9s}  ratio to baseline (median of rounds)")
+    for label, rates in samples.items():
+        ratio = statistics.median(r / b for r, b in zip(rates, base))
+        print(f"{label:32s} {statistics.median(rates):9.0f} {min(rates):9.0f} {max(rates):9.0f}  {ratio:.2f}x")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,10 @@ class ParticleSystem:
         x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)``.
         mass, inv_mass: [kg] and [1/kg]; ``inv_mass == 0`` marks a pinned particle.
         a: acceleration scratch field [m/s^2] for integrators that need one.
-        spring_ends, rest_length, ks, kd, strain: the springs.
+        springs: one struct per spring (``i``, ``j``, ``rest``, ``ks``, ``kd``, ``k_scale``), packed so
+            the force pass reads one cache line per spring; ``rest_length``, ``ks``, ``kd``
+            are views of its members. ``k_scale`` is ``1 / l0`` for the strain
+            model and 1 for hooke.
         spring_force: force of each spring on its first end [N].
         gravity, drag: global parameters, runtime kernel arguments.
         force_terms: extra :class:`ForceTerm` objects (constraints, viewer).
@@ -62,18 +65,15 @@ class ParticleSystem:
         self.a = ti.Vector.field(3, fp, n)
         self.mass = ti.field(fp, n)
         self.inv_mass = ti.field(fp, n)
-        self.spring_ends = ti.Vector.field(2, ti.i32, s)
-        self.rest_length = ti.field(fp, s)
-        self.ks = ti.field(fp, s)
-        self.kd = ti.field(fp, s)
-        self.strain = ti.field(ti.i32, s)
+        self.springs = ti.types.struct(i=ti.i32, j=ti.i32, rest=fp, ks=fp, kd=fp, k_scale=fp).field(shape=s)
+        self.rest_length, self.ks, self.kd = self.springs.rest, self.springs.ks, self.springs.kd
         self.family = ti.field(ti.i32, s)
         self.spring_force = ti.Vector.field(3, fp, s)
         self._sum3 = ti.Vector.field(3, fp, ())
-        # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1
+        # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1, each
+        # +(s + 1) where p is spring s's first end and -(s + 1) where it is the second
         self.adj_start = ti.field(ti.i32, n + 1)
-        self.adj_spring = ti.field(ti.i32, max(2 * self.n_springs, 1))
-        self.adj_sign = ti.field(fp, max(2 * self.n_springs, 1))
+        self.adj = ti.field(ti.i32, max(2 * self.n_springs, 1))
         self._upload(arrays)
 
     # -- set-up ---------------------------------------------------------------
@@ -89,22 +89,22 @@ class ParticleSystem:
         self.mass.from_numpy(fp(arrays.masses))
         self.inv_mass.from_numpy(fp(np.where(arrays.pinned, 0.0, 1.0 / arrays.masses)))
         if self.n_springs:
-            self.spring_ends.from_numpy(arrays.springs)
+            self.springs.i.from_numpy(arrays.springs[:, 0].copy())
+            self.springs.j.from_numpy(arrays.springs[:, 1].copy())
             self.rest_length.from_numpy(fp(arrays.rest_lengths))
             self.ks.from_numpy(fp(arrays.ks))
             self.kd.from_numpy(fp(arrays.kd))
-            self.strain.from_numpy(arrays.strain.astype(np.int32))
+            self.springs.k_scale.from_numpy(fp(np.where(arrays.strain, 1.0 / arrays.rest_lengths, 1.0)))
             self.family.from_numpy(arrays.family)
             ends = arrays.springs
             owner = np.concatenate([ends[:, 0], ends[:, 1]])
             spring = np.concatenate([np.arange(self.n_springs)] * 2)
-            sign = np.concatenate([np.ones(self.n_springs), -np.ones(self.n_springs)])
+            signed = np.concatenate([np.arange(1, self.n_springs + 1), -np.arange(1, self.n_springs + 1)])
             order = np.lexsort((spring, owner))
             start = np.zeros(self.n + 1, dtype=np.int32)
             np.add.at(start, owner + 1, 1)
             self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
-            self.adj_spring.from_numpy(spring[order].astype(np.int32))
-            self.adj_sign.from_numpy(fp(sign[order]))
+            self.adj.from_numpy(signed[order].astype(np.int32))
         else:
             self.adj_start.fill(0)
 
@@ -118,17 +118,17 @@ class ParticleSystem:
     @ti.kernel
     def _spring_forces(self, x: ti.template(), v: ti.template(), count: ti.i32):
         for s in range(count):
-            i, j = self.spring_ends[s][0], self.spring_ends[s][1]
-            d = x[j] - x[i]
-            length = d.norm()
-            r = ti.Vector.zero(self.dtype, 3)
-            if length > 1e-12:  # coincident ends: no defined direction, no force
-                r = d / length
-            k = self.ks[s]
-            if self.strain[s]:
-                k /= self.rest_length[s]
-            # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r, acting on i
-            self.spring_force[s] = (k * (length - self.rest_length[s]) + self.kd[s] * (v[j] - v[i]).dot(r)) * r
+            spring = self.springs[s]
+            d = x[spring.j] - x[spring.i]
+            length2 = d.norm_sqr()
+            f = ti.Vector.zero(self.dtype, 3)
+            if length2 > 1e-24:  # coincident ends: no defined direction, no force
+                inv_length = ti.rsqrt(length2)  # the one square root of the spring
+                r = d * inv_length
+                # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0
+                f = (spring.ks * spring.k_scale * (length2 * inv_length - spring.rest)
+                     + spring.kd * (v[spring.j] - v[spring.i]).dot(r)) * r
+            self.spring_force[s] = f
 
     @ti.kernel
     def _gather(self, v: ti.template(), a: ti.template(), gx: float, gy: float, gz: float, drag: float):
@@ -137,7 +137,11 @@ class ParticleSystem:
         for p in a:
             f = -drag * v[p]
             for k in range(self.adj_start[p], self.adj_start[p + 1]):
-                f += self.adj_sign[k] * self.spring_force[self.adj_spring[k]]
+                e = self.adj[k]
+                if e > 0:
+                    f += self.spring_force[e - 1]
+                else:
+                    f -= self.spring_force[-e - 1]
             w = self.inv_mass[p]
             a[p] = ti.Vector.zero(self.dtype, 3)
             if w > 0:
@@ -179,12 +183,9 @@ class ParticleSystem:
     def _potential_springs(self, count: ti.i32) -> float:
         e = 0.0
         for s in range(count):
-            i, j = self.spring_ends[s][0], self.spring_ends[s][1]
-            stretch = (self.x[j] - self.x[i]).norm() - self.rest_length[s]
-            k = self.ks[s]
-            if self.strain[s]:
-                k /= self.rest_length[s]
-            e += 0.5 * k * stretch * stretch
+            spring = self.springs[s]
+            stretch = (self.x[spring.j] - self.x[spring.i]).norm() - spring.rest
+            e += 0.5 * spring.ks * spring.k_scale * stretch * stretch
         return e
 
     @ti.kernel
