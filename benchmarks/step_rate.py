@@ -36,7 +36,8 @@ DT = 4e-2 / N
 def example_substep():
     """The wheel's example physics, executed from its own source file."""
     path = os.path.join(os.path.dirname(ti.__file__), "examples", "ggui_examples", "mass_spring_3d_ggui.py")
-    source = open(path, encoding="utf-8").read()
+    with open(path, encoding="utf-8") as file:
+        source = file.read()
     physics = source.split("@ti.kernel\ndef update_vertices")[0]
     # Taichi re-reads kernel source by line number: blank out lines, never remove them
     physics = "\n".join("" if line.startswith(("arch =", "ti.init(")) else line for line in physics.splitlines())

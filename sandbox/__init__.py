@@ -9,12 +9,12 @@ import os
 # 'cloth-sandbox schema'); ENABLE_TAICHI_HEADER_PRINT=1 brings it back.
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 
-from .constraint import Constraint  # noqa: E402
-from .integrator import ButcherTableau, ExplicitRK, Integrator  # noqa: E402
-from .plugins import PluginError, PluginInfo, Registry  # noqa: E402
-from .runtime import BackendError, init  # noqa: E402
-from .scene import Scene, SceneError, SceneIssue, load_scene  # noqa: E402
-from .system import ForceTerm, ParticleSystem  # noqa: E402
+from .constraint import Constraint
+from .integrator import ButcherTableau, ExplicitRK, Integrator
+from .plugins import PluginError, PluginInfo, Registry
+from .runtime import BackendError, init
+from .scene import Scene, SceneError, SceneIssue, load_scene
+from .system import ForceTerm, ParticleSystem
 
 __all__ = [
     "Simulation", "Diverged", "Scene", "SceneError", "SceneIssue", "load_scene", "init",
@@ -73,4 +73,4 @@ def constraint_plugins() -> list[PluginInfo]:
     return _CONSTRAINTS.infos()
 
 
-from .simulation import Diverged, Simulation  # noqa: E402  (needs the registries above)
+from .simulation import Diverged, Simulation

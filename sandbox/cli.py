@@ -6,6 +6,7 @@ a message, never a traceback.
 """
 
 import argparse
+import math
 import signal
 import sys
 import warnings
@@ -39,7 +40,7 @@ def _positive(kind):
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-        if not value > 0 or value != value or value == float("inf"):
+        if not (value > 0 and math.isfinite(value)):
             raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'")
         return value
     return parse

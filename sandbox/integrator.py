@@ -96,7 +96,7 @@ class ButcherTableau:
     @classmethod
     def of(cls, a, b, c) -> "ButcherTableau":
         """Build from exact fractions written as strings or numbers (``"1/6"``)."""
-        f = lambda x: float(Fraction(x))  # noqa: E731
+        f = lambda x: float(Fraction(x))
         return cls(tuple(tuple(f(x) for x in row) for row in a), tuple(f(x) for x in b), tuple(f(x) for x in c))
 
 

@@ -20,8 +20,17 @@ import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import (BaseModel, ConfigDict, Discriminator, Field, Strict, Tag, ValidationError, field_validator,
-                      model_validator)
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Strict,
+    Tag,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .yamlio import YamlDocument, YamlError, load_yaml
 
@@ -434,7 +443,7 @@ class Scene(_Spec):
         """The constraint plugins, in scene order (without the ``relaxation`` entry)."""
         return [spec for spec in self.constraints if spec.type != "relaxation"]
 
-    def replace(self, **changes) -> "Scene":
+    def replace(self, **changes) -> Scene:
         """A copy with top-level keys replaced, validated again."""
         return Scene.model_validate({**self.model_dump(exclude_unset=True), **changes})
 
@@ -562,7 +571,7 @@ def _yaml_text(value, limit: int = 60) -> str:
         if isinstance(v, bool):
             return "true" if v else "false"
         if isinstance(v, float) and not math.isfinite(v):
-            return ".nan" if v != v else (".inf" if v > 0 else "-.inf")
+            return ".nan" if math.isnan(v) else (".inf" if v > 0 else "-.inf")
         if isinstance(v, (list, tuple)):
             return "[" + ", ".join(text(x) for x in v) + "]"
         if isinstance(v, dict):

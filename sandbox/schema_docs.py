@@ -9,7 +9,6 @@ Units are written in the fields' descriptions in brackets (``time step [s]``);
 the reference lifts them into a column of their own.
 """
 
-import json
 import re
 
 __all__ = ["scene_schema", "scene_reference", "SCHEMA_DIALECT"]

@@ -4,7 +4,7 @@ import pytest
 
 os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
 
-import sandbox  # noqa: E402
+import sandbox
 
 
 @pytest.fixture(scope="session")

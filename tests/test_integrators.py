@@ -6,8 +6,13 @@ import numpy as np
 import pytest
 
 import sandbox
-from sandbox.testing import (OSCILLATOR_REST_LENGTH, energy_extremes, free_fall_error, measure_order,
-                             oscillator_scene)
+from sandbox.testing import (
+    OSCILLATOR_REST_LENGTH,
+    energy_extremes,
+    free_fall_error,
+    measure_order,
+    oscillator_scene,
+)
 
 EXPECTED_ORDER = {"explicit_euler": 1, "symplectic_euler": 1, "midpoint": 2, "rk2": 2,
                   "verlet": 2, "velocity_verlet": 2, "rk4": 4}
@@ -68,14 +73,14 @@ def test_symplectic_energy_bounded_over_1e5_steps(name):
 
 def test_explicit_euler_energy_is_not_bounded():
     # 500 steps keep the amplitude (x 12) well inside the linear range of the oscillator
-    lo, hi = energy_extremes("explicit_euler", w_dt=0.1, steps=500)
+    _, hi = energy_extremes("explicit_euler", w_dt=0.1, steps=500)
     assert hi == pytest.approx((1 + 0.01) ** 500, rel=1e-9)
 
 
 @pytest.mark.parametrize("name", ["symplectic_euler", "verlet", "velocity_verlet"])
 @pytest.mark.parametrize("w_dt,stable", [(1.9, True), (2.1, False)])
 def test_symplectic_stability_limit(name, w_dt, stable):
-    lo, hi = energy_extremes(name, w_dt=w_dt, steps=2000, chunk=10)
+    _, hi = energy_extremes(name, w_dt=w_dt, steps=2000, chunk=10)
     if stable:
         assert hi < 50
     else:

@@ -1,6 +1,5 @@
 """Every scene in scenes/ loads and runs headless; the lecture scenes show what they claim."""
 
-import math
 from pathlib import Path
 
 import numpy as np

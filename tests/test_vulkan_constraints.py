@@ -5,10 +5,9 @@ Kept in its own module because switching arch resets Taichi.
 
 import numpy as np
 import pytest
+from test_constraints import chain_scene, drop_scene, link_strain, sphere_cloth_scene
 
 import sandbox
-
-from test_constraints import chain_scene, drop_scene, link_strain, sphere_cloth_scene
 
 
 @pytest.fixture(scope="module", autouse=True)

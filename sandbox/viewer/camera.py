@@ -32,7 +32,7 @@ class OrbitCamera:
     fov: float = 45.0
 
     @classmethod
-    def framing(cls, lo, hi, spec=None) -> "OrbitCamera":
+    def framing(cls, lo, hi, spec=None) -> OrbitCamera:
         """A camera that shows the box ``lo``–``hi`` [m], or the scene's ``camera:`` spec."""
         lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
         fov = spec.fov if spec is not None else 45.0
