@@ -15,18 +15,18 @@ import numpy as np
 from .simulation import Simulation
 
 __all__ = ["oscillator_scene", "oscillator_error", "measure_order", "energy_extremes",
-           "free_fall_error", "OSCILLATOR_REST_LENGTH"]
+           "free_fall_error", "oscillator_exact", "OSCILLATOR_REST_LENGTH"]
 
 #: a long rest length keeps the one-spring oscillator linear (see PHYSICS.md)
 OSCILLATOR_REST_LENGTH = 100.0
 
 
 def oscillator_scene(ks: float = 4.0, mass: float = 1.0, amplitude: float = 1.0, dt: float = 1e-3,
-                     velocity: float = 0.0) -> dict:
-    """One free particle on a spring to a pinned anchor, no gravity, no damping.
+                     velocity: float = 0.0, kd: float = 0.0) -> dict:
+    """One free particle on a spring (with damper ``kd``) to a pinned anchor, no gravity.
 
-    The particle moves on the x axis, so ``x(t) - l0 = A cos(w t) + v0/w sin(w t)`` with
-    ``w = sqrt(ks / m)`` exactly.
+    The particle moves on the x axis, so without damping ``x(t) - l0 = A cos(w t) + v0/w
+    sin(w t)`` with ``w = sqrt(ks / m)`` exactly (see :func:`oscillator_exact`).
     """
     l0 = OSCILLATOR_REST_LENGTH
     return {
@@ -35,24 +35,39 @@ def oscillator_scene(ks: float = 4.0, mass: float = 1.0, amplitude: float = 1.0,
                     "particles": [{"position": [0.0, 0.0, 0.0], "pinned": True},
                                   {"position": [l0 + amplitude, 0.0, 0.0], "velocity": [velocity, 0.0, 0.0],
                                    "mass": mass}],
-                    "springs": [{"i": 0, "j": 1, "ks": ks, "rest_length": l0}]}],
+                    "springs": [{"i": 0, "j": 1, "ks": ks, "kd": kd, "rest_length": l0}]}],
     }
 
 
+def oscillator_exact(t: float, ks: float = 4.0, mass: float = 1.0, kd: float = 0.0, amplitude: float = 1.0) -> float:
+    """``x(t) - l0`` of the (underdamped) oscillator released at rest from ``amplitude``.
+
+    ``x = A e^(-g t) (cos(w_d t) + g / w_d sin(w_d t))`` with ``g = kd / (2 m)`` and
+    ``w_d = sqrt(ks / m - g^2)``.
+    """
+    g = kd / (2.0 * mass)
+    wd = math.sqrt(ks / mass - g * g)
+    return amplitude * math.exp(-g * t) * (math.cos(wd * t) + g / wd * math.sin(wd * t))
+
+
 def oscillator_error(integrator, dt: float, t_end: float = 1.0, ks: float = 4.0, mass: float = 1.0,
-                     arch: str = "cpu", precision: str = "f64") -> float:
+                     kd: float = 0.0, arch: str = "cpu", precision: str = "f64") -> float:
     """Absolute position error of the oscillator at ``t_end`` [m]."""
     steps = round(t_end / dt)
-    sim = Simulation(oscillator_scene(ks, mass, dt=dt), arch=arch, precision=precision, integrator=integrator)
+    sim = Simulation(oscillator_scene(ks, mass, dt=dt, kd=kd), arch=arch, precision=precision,
+                     integrator=integrator)
     sim.step(steps)
-    w = math.sqrt(ks / mass)
-    exact = math.cos(w * steps * dt)
+    exact = oscillator_exact(steps * dt, ks, mass, kd)
     return abs(sim.positions()[1, 0] - OSCILLATOR_REST_LENGTH - exact)
 
 
-def measure_order(integrator, dt: float = 0.02, t_end: float = 1.0, halvings: int = 2) -> float:
-    """Observed order of convergence: log2 of the error ratio under step halving (median)."""
-    errors = [oscillator_error(integrator, dt / 2 ** k, t_end) for k in range(halvings + 1)]
+def measure_order(integrator, dt: float = 0.02, t_end: float = 1.0, halvings: int = 2, kd: float = 0.0) -> float:
+    """Observed order of convergence: log2 of the error ratio under step halving (median).
+
+    With ``kd > 0`` the force depends on velocity, which some schemes (velocity Verlet with
+    a half-step velocity, say) lose an order on.
+    """
+    errors = [oscillator_error(integrator, dt / 2 ** k, t_end, kd=kd) for k in range(halvings + 1)]
     ratios = [math.log2(errors[k] / errors[k + 1]) for k in range(halvings)]
     return float(np.median(ratios))
 

@@ -35,6 +35,14 @@ def test_convergence_order_by_step_halving(integrator):
     assert measured == pytest.approx(order, abs=0.25)
 
 
+def test_convergence_order_with_a_damper(integrator):
+    # a velocity-dependent force: the order must not drop (kd = 1.2 N s/m, underdamped)
+    order = sandbox.integrator_class(integrator).order
+    # (at t = 2 s: at t = 1 s the leading RK4 error term of this damped case nearly vanishes)
+    measured = measure_order(integrator, dt=0.02 if order < 4 else 0.04, t_end=2.0, kd=1.2)
+    assert measured == pytest.approx(order, abs=0.25)
+
+
 def test_oscillator_period(integrator):
     ks, m = 4.0, 1.0
     period = 2 * math.pi * math.sqrt(m / ks)
