@@ -780,6 +780,10 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]]) -> list[tu
     relaxations = [k for k, spec in constraints if spec.type == "relaxation"]
     issues += [(("constraints", k, "type"), "only one 'relaxation' entry is allowed") for k in relaxations[1:]]
     for k, spec in constraints:
+        if spec.type == "collision":
+            issues.append((("constraints", k, "type"), "obstacle collision is added automatically for the "
+                           "scene's 'obstacles' (set stiffness, friction and margin there); remove this entry"))
+            continue
         if spec.type == "relaxation":
             model, params = RelaxationSpec, {"type": "relaxation", **spec.params}
         else:

@@ -92,6 +92,8 @@ CASES = [
      "integrator.order: integrator 'rk4' has no parameter 'order' (it takes none)"),
     ("unknown-constraint", CLOTH + "constraints:\n  - type: distanse\n", 7,
      "constraints[0].type: unknown constraint 'distanse'; did you mean 'distance'? Available: collision, distance"),
+    ("collision-listed-by-hand", CLOTH + "constraints:\n  - type: collision\n", 7,
+     "constraints[0].type: obstacle collision is added automatically for the scene's 'obstacles'"),
     ("relaxation-unknown-key", CLOTH + "constraints:\n  - {type: relaxation, iteratons: 20}\n", 7,
      "constraints[0].iteratons: unknown key 'iteratons'; did you mean 'iterations'?"),
     ("obstacle-unknown-key", CLOTH + "obstacles:\n  - {type: sphere, radius: 0.2, centre: [0, 0, 0]}\n", 7,
