@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import warnings
 
 import taichi as ti
@@ -47,8 +49,9 @@ def init(arch: str = "cpu", precision: str = "f32") -> str:
         generation += 1
     wanted = {"cpu": ti.cpu, "gpu": [ti.cuda, ti.vulkan, ti.metal], "cuda": [ti.cuda],
               "vulkan": [ti.vulkan], "metal": [ti.metal]}[arch]
-    ti.init(arch=wanted, default_fp=getattr(ti, precision), default_ip=ti.i32,
-            log_level=ti.WARN, random_seed=0)
+    with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints "[Taichi] Starting on arch=..."
+        ti.init(arch=wanted, default_fp=getattr(ti, precision), default_ip=ti.i32,
+                log_level=ti.WARN, random_seed=0)
     got = backend()
     _current = (arch, precision)
     if arch == "gpu" and got in ("x64", "arm64"):
