@@ -78,12 +78,25 @@ class Collision(Constraint, ForceTerm):
         self.contact.fill(-1)
 
     def _poses(self, t_prev: float, t: float) -> None:
-        # fields, not kernel arguments: vector-typed arguments freeze their precision at import
-        f = self.system.to_float
-        for time, center, rot in ((t_prev, self.center_prev, self.rot_prev), (t, self.center, self.rot)):
-            poses = [o.state_at(time) for o in self.obstacles]
-            center.from_numpy(f([pose.center for pose in poses]))
-            rot.from_numpy(f([pose.rotation for pose in poses]))
+        # one kernel with an ndarray argument: vector-typed arguments would freeze their precision
+        # at import, and four from_numpy calls per step cost more than the whole projection
+        poses = np.empty((2, len(self.obstacles), 12))
+        for k, time in enumerate((t_prev, t)):
+            for o, obstacle in enumerate(self.obstacles):
+                pose = obstacle.state_at(time)
+                poses[k, o, :3], poses[k, o, 3:] = pose.center, np.asarray(pose.rotation).ravel()
+        self._load_poses(self.system.to_float(poses))
+
+    @ti.kernel
+    def _load_poses(self, poses: ti.types.ndarray()):
+        # poses[0]: at the start of the step, poses[1]: at its end; centre, then rotation row-major
+        for o in range(poses.shape[1]):
+            for i in ti.static(range(3)):
+                self.center_prev[o][i] = poses[0, o, i]
+                self.center[o][i] = poses[1, o, i]
+                for j in ti.static(range(3)):
+                    self.rot_prev[o][i, j] = poses[0, o, 3 + 3 * i + j]
+                    self.rot[o][i, j] = poses[1, o, 3 + 3 * i + j]
 
     # -- geometry -------------------------------------------------------------
 
@@ -129,7 +142,8 @@ class Collision(Constraint, ForceTerm):
 
     @ti.kernel
     def _repel(self, x: ti.template(), v: ti.template(), a: ti.template(), count: ti.i32, inv_dt: float):
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             if self.system.inv_mass[p] > 0:
                 for o in range(count):
                     q = self.rot[o].transpose() @ (x[p] - self.center[o])
@@ -157,13 +171,15 @@ class Collision(Constraint, ForceTerm):
 
     @ti.kernel
     def _clear(self):
-        for p in self.push:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(self.push.shape[0]):
             self.push[p] = 0.0
             self.contact[p] = -1
 
     @ti.kernel
     def _project(self, x: ti.template(), count: ti.i32):
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             if self.system.inv_mass[p] > 0:
                 for o in range(count):
                     if self.projects[o]:
@@ -177,7 +193,8 @@ class Collision(Constraint, ForceTerm):
 
     @ti.kernel
     def _friction(self, x: ti.template(), x_start: ti.template()):
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             o = self.contact[p]
             if o >= 0 and self.friction[o] > 0:
                 q = self.rot[o].transpose() @ (x[p] - self.center[o])

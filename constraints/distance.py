@@ -149,6 +149,7 @@ class Distance(Constraint):
     def _gauss_seidel(self, x: ti.template(), limit: float, inequality: ti.i32):
         w = ti.static(self.system.inv_mass)
         for colour in ti.static(range(len(self.bounds) - 1)):
+            ti.loop_config(serialize=self.system.serial)
             for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
                 i, j = self.ends[k][0], self.ends[k][1]
                 w_sum = w[i] + w[j]
@@ -163,8 +164,28 @@ class Distance(Constraint):
                         x[j] -= w[j] * step
 
     @ti.kernel
+    def _gauss_seidel_passes(self, x: ti.template(), passes: ti.i32, limit: float, inequality: ti.i32):
+        # the same colour-ordered passes as _gauss_seidel, run one after the other in one launch
+        w = ti.static(self.system.inv_mass)
+        ti.loop_config(serialize=True)
+        for _ in range(passes):
+            for colour in ti.static(range(len(self.bounds) - 1)):
+                for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
+                    i, j = self.ends[k][0], self.ends[k][1]
+                    w_sum = w[i] + w[j]
+                    d = x[j] - x[i]
+                    length = d.norm()
+                    if w_sum > 0 and length > 1e-12:
+                        step = self._violation(k, length, limit, inequality) / (w_sum * length) * d
+                        if w[i] > 0:
+                            x[i] += w[i] * step
+                        if w[j] > 0:
+                            x[j] -= w[j] * step
+
+    @ti.kernel
     def _jacobi_corrections(self, x: ti.template(), count: ti.i32, limit: float, inequality: ti.i32):
         w = ti.static(self.system.inv_mass)
+        ti.loop_config(serialize=self.system.serial)
         for k in range(count):
             i, j = self.ends[k][0], self.ends[k][1]
             w_sum = w[i] + w[j]
@@ -181,7 +202,8 @@ class Distance(Constraint):
     @ti.kernel
     def _jacobi_apply(self, x: ti.template(), omega: float):
         w = ti.static(self.system.inv_mass)
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             if w[p] > 0:
                 total = ti.Vector.zero(self.system.dtype, 3)
                 active = 0
@@ -215,6 +237,12 @@ class Distance(Constraint):
             self._jacobi_apply(system.x, self.omega)
         else:
             self._gauss_seidel(system.x, limit, inequality)
+
+    def project_passes(self, system, dt: float, n: int) -> None:
+        if self.count and system.serial and self.relaxation != "jacobi":
+            self._gauss_seidel_passes(system.x, n, *self._limit())
+        else:
+            super().project_passes(system, dt, n)
 
     def residual(self, system) -> float:
         """The largest violation |d| - l0 (or excess over the stretch limit) [m]."""

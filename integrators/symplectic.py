@@ -20,7 +20,8 @@ class SymplecticEuler(Integrator):
 
     @ti.kernel
     def _kick_drift(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             v[p] += dt * a[p]
             x[p] += dt * v[p]
 

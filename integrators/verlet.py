@@ -40,7 +40,8 @@ class Verlet(Integrator):
     @ti.kernel
     def _start(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
         # x(dt) = x0 + dt v0 + dt^2/2 a0
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
             v[p] += dt * a[p]
             self.a_prev[p] = a[p]
@@ -48,7 +49,8 @@ class Verlet(Integrator):
     @ti.kernel
     def _advance(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float, dt_prev: float):
         # d_n = x_n - x_{n-1} (rescaled to dt);  x_{n+1} = x_n + d_n + dt^2 a_n
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             d = dt * (v[p] - 0.5 * dt_prev * self.a_prev[p]) + dt * dt * a[p]
             x[p] += d
             v[p] = d / dt + 0.5 * dt * a[p]
@@ -88,14 +90,16 @@ class VelocityVerlet(Integrator):
     @ti.kernel
     def _drift(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
         # x += dt v + dt^2/2 a ;  v_pred = v + dt a
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
             self.v_pred[p] = v[p] + dt * a[p]
 
     @ti.kernel
     def _kick(self, v: ti.template(), a: ti.template(), dt: float):
         # v += dt/2 (a(t) + a(t + dt))
-        for p in v:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(v.shape[0]):
             v[p] += 0.5 * dt * (a[p] + self.a_new[p])
 
     def step(self, system, dt: float) -> None:

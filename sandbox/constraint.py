@@ -48,6 +48,10 @@ class Constraint:
        constraints, or gather Jacobi corrections per particle) so results are
        the same bit for bit, run to run. Pinned particles (``inv_mass == 0``)
        never move.
+       A constraint may also implement ``project_passes(system, dt, n)``, n
+       passes in one go (one kernel launch instead of n): the solver uses it
+       when this is the only constraint and no tolerance is set. It must give
+       the same positions as n calls of ``project``.
     6. ``finish_step(system, dt, x_start, x_free)`` runs once after the
        passes (friction): ``x_start`` holds the positions at the start of the
        step, ``x_free`` those after the integrator, before projection.
@@ -67,6 +71,11 @@ class Constraint:
 
     def project(self, system, dt: float) -> None:
         """One relaxation pass towards the constraint; the default does nothing."""
+
+    def project_passes(self, system, dt: float, n: int) -> None:
+        """``n`` relaxation passes; the default calls :meth:`project` ``n`` times."""
+        for _ in range(n):
+            self.project(system, dt)
 
     def finish_step(self, system, dt: float, x_start, x_free) -> None:
         """Called once after the relaxation passes; the default does nothing."""
@@ -106,6 +115,7 @@ class ConstraintSolver:
         return bool(self.constraints)
 
     def bind(self, system) -> None:
+        self.system = system
         self.x_start = ti.Vector.field(3, system.dtype, system.n)
         self.x_free = ti.Vector.field(3, system.dtype, system.n)
         for constraint in self.constraints:
@@ -114,13 +124,15 @@ class ConstraintSolver:
 
     @ti.kernel
     def _copy(self, source: ti.template(), target: ti.template()):
-        for p in source:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(source.shape[0]):
             target[p] = source[p]
 
     @ti.kernel
     def _fix_velocities(self, x: ti.template(), v: ti.template(), inv_dt: float):
         # v += (x_projected - x_free) / dt
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             v[p] += (x[p] - self.x_free[p]) * inv_dt
 
     def begin_step(self, system, t: float, dt: float) -> None:
@@ -131,7 +143,10 @@ class ConstraintSolver:
     def project(self, system, dt: float) -> None:
         """Relax every constraint, apply friction, then correct the velocities."""
         self._copy(system.x, self.x_free)
-        for k in range(self.iterations):
+        if len(self.constraints) == 1 and self.tolerance <= 0:
+            self.constraints[0].project_passes(system, dt, self.iterations)
+            self.iterations_used = self.iterations
+        for k in range(self.iterations if len(self.constraints) > 1 or self.tolerance > 0 else 0):
             for constraint in self.constraints:
                 constraint.project(system, dt)
             self.iterations_used = k + 1

@@ -125,7 +125,8 @@ class ExplicitRK(Integrator):
     @ti.kernel
     def _trial(self, x: ti.template(), v: ti.template(), dt: float, i: ti.template()):
         # xt = x + dt sum_j a_ij kx_j ;  kx_i = v + dt sum_j a_ij kv_j
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             dx = ti.Vector.zero(float, 3)
             dv = ti.Vector.zero(float, 3)
             for j in ti.static(range(i)):
@@ -138,7 +139,8 @@ class ExplicitRK(Integrator):
     @ti.kernel
     def _combine(self, x: ti.template(), v: ti.template(), dt: float):
         # y_{n+1} = y_n + dt sum_i b_i k_i
-        for p in x:
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(x.shape[0]):
             dx = ti.Vector.zero(float, 3)
             dv = ti.Vector.zero(float, 3)
             for i in ti.static(range(self.tableau.stages)):

@@ -148,14 +148,30 @@ class PinDriver:
     def __bool__(self) -> bool:
         return bool(self.paths)
 
-    def _upload(self, t: float, rot, off) -> None:
-        transforms = [path.transform(t) for path in self.paths]
-        rot.from_numpy(self.system.to_float([r for r, _ in transforms]))
-        off.from_numpy(self.system.to_float([d for _, d in transforms]))
+    def _upload(self, t0: float, t1: float) -> None:
+        # one kernel with an ndarray argument instead of four from_numpy calls per step
+        poses = np.empty((2, len(self.paths), 12))
+        for k, time in enumerate((t0, t1)):
+            for g, path in enumerate(self.paths):
+                r, d = path.transform(time)
+                poses[k, g, :9], poses[k, g, 9:] = np.asarray(r).ravel(), d
+        self._load(self.system.to_float(poses))
+
+    @ti.kernel
+    def _load(self, poses: ti.types.ndarray()):
+        # poses[0]: transforms at t, poses[1]: at t + dt; rotation row-major, then offset
+        for g in range(poses.shape[1]):
+            for i in ti.static(range(3)):
+                self.off0[g][i] = poses[0, g, 9 + i]
+                self.off1[g][i] = poses[1, g, 9 + i]
+                for j in ti.static(range(3)):
+                    self.rot0[g][i, j] = poses[0, g, 3 * i + j]
+                    self.rot1[g][i, j] = poses[1, g, 3 * i + j]
 
     @ti.kernel
     def _drive(self, x: ti.template(), v: ti.template(), inv_dt: float):
-        for k in self.index:
+        ti.loop_config(serialize=self.system.serial)
+        for k in range(self.index.shape[0]):
             p, g = self.index[k], self.group[k]
             start = self.rot0[g] @ self.x0[k] + self.off0[g]
             x[p] = start
@@ -163,7 +179,8 @@ class PinDriver:
 
     @ti.kernel
     def _place(self, x: ti.template(), v: ti.template(), inv_dt: float):
-        for k in self.index:
+        ti.loop_config(serialize=self.system.serial)
+        for k in range(self.index.shape[0]):
             p, g = self.index[k], self.group[k]
             end = self.rot1[g] @ self.x0[k] + self.off1[g]
             v[p] = (end - (self.rot0[g] @ self.x0[k] + self.off0[g])) * inv_dt
@@ -171,8 +188,7 @@ class PinDriver:
 
     def drive(self, system, t: float, dt: float) -> None:
         """Before the step: pins at ``x(t)`` with the velocity of the coming step."""
-        self._upload(t, self.rot0, self.off0)
-        self._upload(t + dt, self.rot1, self.off1)
+        self._upload(t, t + dt)
         self._drive(system.x, system.v, 1.0 / dt)
 
     def place(self, system, dt: float) -> None:

@@ -14,7 +14,12 @@ import taichi as ti
 from . import runtime
 from .build import SystemArrays
 
-__all__ = ["ParticleSystem", "ForceTerm"]
+__all__ = ["ParticleSystem", "ForceTerm", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES"]
+
+#: up to this many particles, light per-particle loops run serially on the CPU
+SERIAL_PARTICLES = 65536
+#: up to this many particles, the force passes run serially on the CPU
+SERIAL_FORCE_PARTICLES = 4096
 
 
 class ForceTerm:
@@ -58,6 +63,15 @@ class ParticleSystem:
         self.drag = float(drag)
         self.time = 0.0
         self.force_terms: list[ForceTerm] = []
+        # On the CPU, launching a parallel loop costs tens of microseconds (50-120 us measured
+        # on the 2-core development VM), more than a small system's whole loop body: loops of
+        # small systems run serially (and stay parallel on GPUs). Kernels read these flags at
+        # compile time with ti.loop_config(serialize=...); see benchmarks/scene_rates.py.
+        on_cpu = runtime.backend() in ("x64", "arm64")
+        #: serialize per-particle updates and constraint passes (cheap per element)
+        self.serial = on_cpu and self.n <= SERIAL_PARTICLES
+        #: serialize the spring and gather passes (about ten times the work per particle)
+        self.serial_forces = on_cpu and self.n <= SERIAL_FORCE_PARTICLES
 
         n, s = self.n, max(self.n_springs, 1)
         self.x = ti.Vector.field(3, fp, n)
@@ -117,6 +131,7 @@ class ParticleSystem:
 
     @ti.kernel
     def _spring_forces(self, x: ti.template(), v: ti.template(), count: ti.i32):
+        ti.loop_config(serialize=self.serial_forces)
         for s in range(count):
             spring = self.springs[s]
             d = x[spring.j] - x[spring.i]
@@ -134,7 +149,8 @@ class ParticleSystem:
     def _gather(self, v: ti.template(), a: ti.template(), gx: float, gy: float, gz: float, drag: float):
         # vector-typed kernel arguments would freeze their precision at import, so gravity is 3 scalars
         gravity = ti.Vector([gx, gy, gz])
-        for p in a:
+        ti.loop_config(serialize=self.serial_forces)
+        for p in range(a.shape[0]):
             f = -drag * v[p]
             for k in range(self.adj_start[p], self.adj_start[p + 1]):
                 e = self.adj[k]

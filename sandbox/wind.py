@@ -53,10 +53,11 @@ class Wind(ForceTerm):
     @ti.kernel
     def _add(self, x: ti.template(), v: ti.template(), a: ti.template(), inv_mass: ti.template(),
              dx: float, dy: float, dz: float, speed: float, coupling: float, gust: float, omega: float,
-             t: float):
+             t: float, serial: ti.template()):
         # scalars, not a vector argument: a vector type would freeze its precision at import
         d = ti.Vector([dx, dy, dz])
-        for p in x:
+        ti.loop_config(serialize=serial)
+        for p in range(x.shape[0]):
             if inv_mass[p] > 0:
                 # gusts are advected with the air: the phase is constant along x - u t
                 phase = omega * (t - d.dot(x[p]) / speed)
@@ -68,4 +69,4 @@ class Wind(ForceTerm):
         if self.active:
             self._add(x, v, a, system.inv_mass, *self.direction, float(self.speed),
                       float(self.coupling), float(self.gust), 2.0 * math.pi * float(self.gust_frequency),
-                      float(t))
+                      float(t), system.serial)
