@@ -7,6 +7,7 @@ a message, never a traceback.
 
 import argparse
 import math
+import os
 import signal
 import sys
 import warnings
@@ -143,6 +144,11 @@ def _view(args) -> int:
     from .viewer.window import ViewerWindow, check_display
 
     scene = _load(args)
+    for option, path in (("--state-dump", args.state_dump), ("--screenshot", args.screenshot)):
+        folder = path.parent if path is not None else None
+        if folder is not None and not (folder.is_dir() and os.access(folder, os.W_OK)):
+            from .viewer.video import OutputError
+            raise OutputError(f"{option} {path}: the folder {folder} does not exist or is not writable")
     check_display()  # before compiling anything
     sim = _simulation(args, scene)
     window = ViewerWindow(size=args.size, fps=args.fps, state_dump=args.state_dump, screenshot=args.screenshot,

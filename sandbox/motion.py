@@ -173,18 +173,20 @@ class PinDriver:
         ti.loop_config(serialize=self.system.serial)
         for k in range(self.index.shape[0]):
             p, g = self.index[k], self.group[k]
-            start = self.rot0[g] @ self.x0[k] + self.off0[g]
-            x[p] = start
-            v[p] = (self.rot1[g] @ self.x0[k] + self.off1[g] - start) * inv_dt
+            if self.system.inv_mass[p] == 0:  # unpinned in the viewer: no longer driven
+                start = self.rot0[g] @ self.x0[k] + self.off0[g]
+                x[p] = start
+                v[p] = (self.rot1[g] @ self.x0[k] + self.off1[g] - start) * inv_dt
 
     @ti.kernel
     def _place(self, x: ti.template(), v: ti.template(), inv_dt: float):
         ti.loop_config(serialize=self.system.serial)
         for k in range(self.index.shape[0]):
             p, g = self.index[k], self.group[k]
-            end = self.rot1[g] @ self.x0[k] + self.off1[g]
-            v[p] = (end - (self.rot0[g] @ self.x0[k] + self.off0[g])) * inv_dt
-            x[p] = end
+            if self.system.inv_mass[p] == 0:
+                end = self.rot1[g] @ self.x0[k] + self.off1[g]
+                v[p] = (end - (self.rot0[g] @ self.x0[k] + self.off0[g])) * inv_dt
+                x[p] = end
 
     def drive(self, system, t: float, dt: float) -> None:
         """Before the step: pins at ``x(t)`` with the velocity of the coming step."""

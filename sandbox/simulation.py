@@ -78,7 +78,7 @@ class Simulation:
         self.steps = 0
         self._energy_scale = self._energy_scale_of(self.system)
         # moving air can bring the cloth up to its speed (and gusts beyond)
-        air = self.wind.speed * (1.0 + self.wind.gust)
+        air = self.wind.speed * (1.0 + self.wind.gust) if self.scene.wind is not None else 0.0
         self._energy_scale += 0.5 * float(self.system.arrays.masses.sum()) * air * air
         if integrator is None:
             self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
@@ -88,15 +88,19 @@ class Simulation:
     # -- integrators ----------------------------------------------------------
 
     def _install(self, spec, params: dict, from_scene: bool = False):
-        try:
-            cls = self._registry.get(spec)
-            instance = spec if isinstance(spec, Integrator) else cls(**params)
-        except PluginError as exc:
-            if from_scene:
-                raise SceneError([SceneIssue("integrator", str(exc))]) from None
-            raise
-        except TypeError as exc:
-            raise SceneError([SceneIssue("integrator", f"bad parameters for '{spec}': {exc}")]) from None
+        if isinstance(spec, Integrator):  # an instance, configured by the caller
+            instance = spec
+        else:
+            try:
+                instance = self._registry.get(spec)(**params)
+            except PluginError as exc:
+                if from_scene:
+                    raise SceneError([SceneIssue("integrator", str(exc))]) from None
+                raise
+            except TypeError as exc:
+                if from_scene:
+                    raise SceneError([SceneIssue("integrator", f"bad parameters for '{spec}': {exc}")]) from None
+                raise TypeError(f"bad parameters for integrator '{spec}': {exc}") from None
         instance.bind(self.system)
         self.integrator = instance
 

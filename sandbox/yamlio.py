@@ -124,6 +124,14 @@ def _syntax_message(exc: yaml.MarkedYAMLError) -> str:
     return message
 
 
+def _bad_character(exc, text: str, file: str) -> YamlError:
+    line = text[:exc.position].count("\n") + 1
+    column = exc.position - (text.rfind("\n", 0, exc.position) + 1) + 1
+    return YamlError(f"the file contains a control character YAML does not allow "
+                     f"(code {exc.character if isinstance(exc.character, int) else ord(exc.character)}); remove it",
+                     file, line, column)
+
+
 def load_yaml(source: str | Path, *, text: str | None = None) -> YamlDocument:
     """Read a YAML file (or ``text`` attributed to ``source``) into a :class:`YamlDocument`.
 
@@ -133,8 +141,17 @@ def load_yaml(source: str | Path, *, text: str | None = None) -> YamlDocument:
     """
     file = str(source)
     if text is None:
-        text = Path(source).read_text(encoding="utf-8")
-    loader = _Loader12(text)
+        raw = Path(source).read_bytes()
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            line = raw[:exc.start].count(b"\n") + 1
+            raise YamlError(f"the file is not UTF-8 text (byte 0x{raw[exc.start]:02x}); save it as UTF-8",
+                            file, line, None) from None
+    try:
+        loader = _Loader12(text)  # the reader checks the characters as it is made
+    except yaml.reader.ReaderError as exc:
+        raise _bad_character(exc, text, file) from None
     try:
         node = loader.get_single_node()
         if node is None:
@@ -146,6 +163,8 @@ def load_yaml(source: str | Path, *, text: str | None = None) -> YamlDocument:
         mark = exc.problem_mark or exc.context_mark
         line, col = (mark.line + 1, mark.column + 1) if mark else (None, None)
         raise YamlError(_syntax_message(exc), file, line, col) from None
+    except yaml.reader.ReaderError as exc:
+        raise _bad_character(exc, text, file) from None
     finally:
         loader.dispose()
     return YamlDocument(data, file, positions)

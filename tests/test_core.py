@@ -263,3 +263,16 @@ def test_steady_wind_drags_a_particle_to_the_air_speed(integrator):
     tol = 2e-3 if sandbox.integrator_class(integrator).order == 1 else 1e-6
     np.testing.assert_allclose(sim.velocities()[0], [0.6 * speed, 0, 0.8 * speed], rtol=tol, atol=1e-12)
     np.testing.assert_array_equal(sim.positions()[1], [1, 0, 0])   # pinned particles feel no wind
+
+
+def test_set_integrator_takes_a_configured_instance_and_api_errors_are_plain():
+    from integrators.rk import RK4
+    sim = sandbox.Simulation({"dt": 1e-3, "gravity": [0, -1, 0], "bodies": [
+        {"type": "particles", "particles": [{"position": [0, 0, 0]}]}]}, precision="f64")
+    instance = RK4()
+    sim.set_integrator(instance)
+    assert sim.integrator is instance and sim.integrator_name == "rk4"
+    sim.step(1000)
+    assert sim.positions()[0, 1] == pytest.approx(-0.5, rel=1e-9)
+    with pytest.raises(TypeError, match="bad parameters for integrator 'rk4'"):
+        sim.set_integrator("rk4", stiff=True)

@@ -92,6 +92,8 @@ CASES = [
      "integrator.order: integrator 'rk4' has no parameter 'order' (it takes none)"),
     ("unknown-constraint", CLOTH + "constraints:\n  - type: distanse\n", 7,
      "constraints[0].type: unknown constraint 'distanse'; did you mean 'distance'? Available: collision, distance"),
+    ("control-character", CLOTH + 'name: "cape\x07"\n', 6,
+     "the file contains a control character YAML does not allow (code 7); remove it"),
     ("collision-listed-by-hand", CLOTH + "constraints:\n  - type: collision\n", 7,
      "constraints[0].type: obstacle collision is added automatically for the scene's 'obstacles'"),
     ("relaxation-unknown-key", CLOTH + "constraints:\n  - {type: relaxation, iteratons: 20}\n", 7,
@@ -144,6 +146,14 @@ def test_broken_scene_is_reported(tmp_path, text, line, message):
     assert "Traceback" not in out
     lines = [s for s in out.splitlines() if s.startswith(f"{scene}:{line}:")]
     assert any(message in s for s in lines), f"expected on line {line}: {message!r}\ngot:\n{out}"
+
+
+def test_a_file_that_is_not_utf8_is_reported_with_its_line(tmp_path):
+    scene = tmp_path / "latin1.yaml"
+    scene.write_bytes(CLOTH.encode() + "name: caf\u00e9\n".encode("latin-1"))
+    code, out = validate(scene)
+    assert code == 2 and "Traceback" not in out
+    assert f"{scene}:6: the file is not UTF-8 text (byte 0xe9); save it as UTF-8" in out
 
 
 def test_catalogue_is_large_and_distinct():
