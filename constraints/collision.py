@@ -18,7 +18,10 @@ Both mechanisms of the lecture, each switchable per obstacle:
 Geometry is evaluated in each obstacle's body frame, ``q = R^T (x - c)``, so a
 turning box stays a box. Moving obstacles take their pose at the end of the
 step for the forces and the projection; friction compares against their
-pose at the start (the surface carries resting particles along).
+pose at the start (the surface carries resting particles along). The force
+therefore does not follow a moving obstacle within the step: near a moving
+obstacle every integrator is first order in time (static obstacles are not
+affected).
 """
 
 import numpy as np

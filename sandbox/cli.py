@@ -93,7 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
                                         "and presentation software). Without a scene: the built-in cape to "
                                         "cape.mp4.")
     render.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
-                        help="output file (default: the scene's name + .mp4 in the current folder)")
+                        help="output file (default: the scene file's name with .mp4, in the current folder)")
     render.add_argument("--duration", type=_positive(float), default=6.0, metavar="S",
                         help="simulated seconds to render (6)")
     render.add_argument("--fps", type=_positive(float), default=30.0, metavar="N", help="frames per second (30)")
@@ -162,7 +162,7 @@ def _render(args) -> int:
     from .viewer.video import ViewerVideo
 
     scene = _load(args)
-    output = args.output or Path(f"{scene.name or (args.scene.stem if args.scene else 'cape')}.mp4")
+    output = args.output or Path(f"{args.scene.stem if args.scene else 'cape'}.mp4")  # the file's name, not the title
     sim = _simulation(args, scene)
     frames = max(1, round(args.duration * args.fps))
     video = ViewerVideo(output, size=args.size, fps=args.fps, total_frames=frames, caption=args.caption,

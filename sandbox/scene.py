@@ -438,15 +438,6 @@ class Scene(_Spec):
                 return RelaxationSpec.model_validate({"type": "relaxation", **spec.params})
         return RelaxationSpec(type="relaxation")
 
-    @property
-    def constraint_specs(self) -> list[ConstraintSpec]:
-        """The constraint plugins, in scene order (without the ``relaxation`` entry)."""
-        return [spec for spec in self.constraints if spec.type != "relaxation"]
-
-    def replace(self, **changes) -> Scene:
-        """A copy with top-level keys replaced, validated again."""
-        return Scene.model_validate({**self.model_dump(exclude_unset=True), **changes})
-
 
 # --------------------------------------------------------------------------- errors
 

@@ -199,12 +199,15 @@ class Simulation:
 
     @staticmethod
     def _energy_scale_of(system) -> float:
-        # initial kinetic + spring energy, plus what gravity can release over the scene's extent
+        # initial kinetic + spring energy, plus what gravity can release over the scene's extent;
+        # at least the kinetic energy of everything moving at 1 m/s, so that a scene starting
+        # at rest without gravity may still be pushed around (limit x 1e4: ~100 m/s)
         arrays = system.arrays
         e = system.energy()
         extent = float(np.ptp(arrays.positions, axis=0).max()) + 1.0
         g = float(np.linalg.norm(system.gravity))
-        return max(e["kinetic"] + e["spring"] + arrays.masses.sum() * g * extent, 1e-6)
+        mass = float(arrays.masses.sum())
+        return max(e["kinetic"] + e["spring"] + mass * g * extent, 0.5 * mass * 1.0 ** 2)
 
     def reset(self) -> None:
         """Back to the scene's initial state and time 0; the integrator is kept."""

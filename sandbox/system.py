@@ -81,7 +81,6 @@ class ParticleSystem:
         self.inv_mass = ti.field(fp, n)
         self.springs = ti.types.struct(i=ti.i32, j=ti.i32, rest=fp, ks=fp, kd=fp, k_scale=fp).field(shape=s)
         self.rest_length, self.ks, self.kd = self.springs.rest, self.springs.ks, self.springs.kd
-        self.family = ti.field(ti.i32, s)
         self.spring_force = ti.Vector.field(3, fp, s)
         self._sum3 = ti.Vector.field(3, fp, ())
         # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1, each
@@ -109,7 +108,6 @@ class ParticleSystem:
             self.ks.from_numpy(fp(arrays.ks))
             self.kd.from_numpy(fp(arrays.kd))
             self.springs.k_scale.from_numpy(fp(np.where(arrays.strain, 1.0 / arrays.rest_lengths, 1.0)))
-            self.family.from_numpy(arrays.family)
             ends = arrays.springs
             owner = np.concatenate([ends[:, 0], ends[:, 1]])
             spring = np.concatenate([np.arange(self.n_springs)] * 2)
@@ -237,21 +235,7 @@ class ParticleSystem:
         """True if every position and velocity is a finite number (a reduction, no copy)."""
         return self._count_nonfinite() == 0
 
-    # -- parameters -----------------------------------------------------------
-
-    @ti.kernel
-    def _set_family(self, family: ti.i32, ks: float, kd: float, set_ks: ti.i32, set_kd: ti.i32):
-        for s in self.ks:
-            if self.family[s] == family:
-                if set_ks:
-                    self.ks[s] = ks
-                if set_kd:
-                    self.kd[s] = kd
-
-    def set_spring_parameters(self, family: int, ks: float | None = None, kd: float | None = None):
-        """Change ``ks``/``kd`` of every spring of one family (see :mod:`sandbox.build`)."""
-        if self.n_springs:
-            self._set_family(family, ks or 0.0, kd or 0.0, ks is not None, kd is not None)
+    # -- copies ---------------------------------------------------------------
 
     @ti.kernel
     def copy_state(self, x_from: ti.template(), v_from: ti.template(), x_to: ti.template(), v_to: ti.template()):

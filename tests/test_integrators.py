@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import taichi as ti
 import pytest
 
 import sandbox
@@ -18,14 +19,9 @@ EXPECTED_ORDER = {"explicit_euler": 1, "symplectic_euler": 1, "midpoint": 2, "rk
                   "verlet": 2, "velocity_verlet": 2, "rk4": 4}
 
 
-def test_builtins_are_registered():
+def test_builtins_are_registered_with_their_textbook_order():
     assert set(EXPECTED_ORDER) <= set(sandbox.integrators())
-
-
-def test_declared_order_matches_the_textbook(integrator):
-    cls = sandbox.integrator_class(integrator)
-    if integrator in EXPECTED_ORDER:
-        assert cls.order == EXPECTED_ORDER[integrator]
+    assert {name: sandbox.integrator_class(name).order for name in EXPECTED_ORDER} == EXPECTED_ORDER
 
 
 def test_convergence_order_by_step_halving(integrator):
@@ -74,9 +70,12 @@ def test_explicit_euler_energy_factor(w_dt):
 
 @pytest.mark.parametrize("name", ["symplectic_euler", "verlet", "velocity_verlet"])
 def test_symplectic_energy_bounded_over_1e5_steps(name):
-    lo, hi = energy_extremes(name, w_dt=0.1, steps=100_000)
-    # the modified energy oscillates by O(w dt); no drift over 1e5 steps
-    assert 0.9 < lo <= 1.0 <= hi < 1.1
+    # the modified energy oscillates by O(w dt); no drift over 1e5 steps: the band of the
+    # last 1e4 steps is the band of the first 1e4
+    first = energy_extremes(name, w_dt=0.1, steps=10_000)
+    whole = energy_extremes(name, w_dt=0.1, steps=100_000)
+    assert 0.9 < whole[0] <= 1.0 <= whole[1] < 1.1
+    assert whole[1] - first[1] < 1e-3 and first[0] - whole[0] < 1e-3   # (sampled every 100 steps)
 
 
 def test_explicit_euler_energy_is_not_bounded():
@@ -169,3 +168,42 @@ def test_reset_restores_initial_state():
     fresh = sandbox.Simulation(two_body_scene(), precision="f64", integrator="verlet")
     fresh.step(100)
     np.testing.assert_array_equal(after_reset, fresh.positions())
+
+
+@ti.data_oriented
+class Pulse(sandbox.ForceTerm):
+    """A time-dependent push, a = A sin(w t) along x, to check the stage times of every scheme."""
+
+    def __init__(self, amplitude: float, omega: float):
+        self.amplitude, self.omega = amplitude, omega
+
+    @ti.kernel
+    def _add(self, a: ti.template(), inv_mass: ti.template(), amplitude: float, omega: float, t: float):
+        for p in range(a.shape[0]):
+            if inv_mass[p] > 0:
+                a[p][0] += amplitude * ti.sin(omega * t)
+
+    def add_acceleration(self, system, x, v, a, t: float) -> None:
+        self._add(a, system.inv_mass, self.amplitude, self.omega, t)
+
+
+def pulse_error(integrator, dt, amplitude=2.0, omega=3.0, t_end=1.0):
+    scene = {"dt": dt, "gravity": [0, 0, 0],
+             "bodies": [{"type": "particles", "particles": [{"position": [0, 0, 0]}]}]}
+    sim = sandbox.Simulation(scene, precision="f64", integrator=integrator)
+    sim.system.force_terms.append(Pulse(amplitude, omega))
+    steps = round(t_end / dt)
+    sim.step(steps)
+    t = steps * dt
+    exact = amplitude / omega * (t - math.sin(omega * t) / omega)   # x(0) = v(0) = 0
+    return abs(sim.positions()[0, 0] - exact)
+
+
+def test_time_dependent_force_converges_at_the_declared_order(integrator):
+    # a scheme that evaluated every stage at t_n (ignoring c_i) would drop to first order;
+    # symplectic Euler happens to be second order in x on a force of time alone, hence ">="
+    order = sandbox.integrator_class(integrator).order
+    dt = 0.05 if order < 4 else 0.1
+    errors = [pulse_error(integrator, dt / 2 ** k) for k in range(3)]
+    measured = float(np.median([math.log2(errors[k] / errors[k + 1]) for k in range(2)]))
+    assert measured > order - 0.3

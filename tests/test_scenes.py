@@ -1,5 +1,6 @@
 """Every scene in scenes/ loads and runs headless; the lecture scenes show what they claim."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -50,12 +51,16 @@ def test_euler_explodes_but_symplectic_euler_does_not():
     assert stable.energy()["total"] == pytest.approx(e0, rel=0.25)   # bounded, w dt = 0.63
 
 
-def test_euler_spiral_grows_by_the_explicit_euler_factor_per_step():
+def test_euler_spiral_follows_explicit_euler_and_spirals_out():
     sim = sandbox.Simulation(SCENES / "euler_spiral.yaml", precision="f64")
-    r0 = np.linalg.norm(sim.positions()[1])
     sim.step(200)
-    r = np.linalg.norm(sim.positions()[1])
-    assert r > r0 * 1.02           # spirals out: ~ +3 % in 2 s at dt = 0.01
+    # the same ODE stepped by explicit Euler in numpy: x += dt v, v += dt f(x) / m
+    x, v = np.array([1.0, 0.0, 0.0]), np.array([0.0, math.sqrt(20.0 * 0.5 * 1.0), 0.0])
+    for _ in range(200):
+        r = np.linalg.norm(x)
+        x, v = x + 0.01 * v, v - 0.01 * 20.0 * (r - 0.5) * x / r
+    np.testing.assert_allclose(sim.positions()[1], x, rtol=1e-10, atol=1e-12)
+    assert np.linalg.norm(x) > 1.02          # spirals out: ~ +3 % in 2 s at dt = 0.01
     exact = sandbox.Simulation(SCENES / "euler_spiral.yaml", precision="f64", integrator="rk4")
     exact.step(200)
     assert np.linalg.norm(exact.positions()[1]) == pytest.approx(1.0, abs=1e-5)  # the circle

@@ -11,10 +11,14 @@ import pytest
 import sandbox
 from sandbox.testing import OSCILLATOR_REST_LENGTH, oscillator_scene
 
-try:
-    sandbox.init("vulkan")
-except sandbox.BackendError as exc:  # pragma: no cover - depends on the machine
-    pytest.skip(f"no Vulkan driver: {exc}", allow_module_level=True)
+
+@pytest.fixture(scope="module", autouse=True)
+def vulkan():
+    # at test time, not at collection: switching arch resets Taichi for everything made before
+    try:
+        sandbox.init("vulkan")
+    except sandbox.BackendError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"no Vulkan driver: {exc}")
 
 
 @pytest.mark.parametrize("name", ["symplectic_euler", "rk4", "verlet"])
