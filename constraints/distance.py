@@ -74,6 +74,24 @@ class Distance(Constraint):
         self.families = [params.springs] if isinstance(params.springs, str) else list(params.springs)
         self.body, self.pairs, self.max_stretch = params.body, params.pairs, params.max_stretch
 
+    @classmethod
+    def check_scene(cls, params: dict, bodies: list) -> list[tuple[tuple, str]]:
+        counts = [b.count if hasattr(b, "count") else len(b.particles) for b in bodies]
+        n, issues = sum(counts), []
+        for k, pair in enumerate(params.get("pairs") or []):
+            for end, index in enumerate(pair):
+                if index >= n:
+                    issues.append((("pairs", k, end), f"particle index {index} out of range (the scene has {n})"))
+            if pair[0] == pair[1]:
+                issues.append((("pairs", k), "a distance pair needs two distinct particles"))
+        body = params.get("body")
+        names = [b.name for b in bodies if b.name]
+        if isinstance(body, int) and body >= len(bodies):
+            issues.append((("body",), f"body index {body} out of range (the scene has {len(bodies)})"))
+        elif isinstance(body, str) and body not in names:
+            issues.append((("body",), f"no body named '{body}' (named bodies: {', '.join(names) or 'none'})"))
+        return issues
+
     # -- set-up ---------------------------------------------------------------
 
     def _select(self, arrays) -> tuple[np.ndarray, np.ndarray]:

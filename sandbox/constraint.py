@@ -56,6 +56,10 @@ class Constraint:
        passes (friction): ``x_start`` holds the positions at the start of the
        step, ``x_free`` those after the integrator, before projection.
     7. ``residual(system)`` returns the largest remaining violation [m].
+    8. Optionally, the class method ``check_scene(params, bodies)`` returns
+       ``(key path inside the entry, message)`` pairs for parameters that do
+       not fit the scene (an index out of range), so ``validate`` reports
+       them with their line before anything is built.
     """
 
     name: ClassVar[str] = ""
@@ -82,6 +86,11 @@ class Constraint:
 
     def residual(self, system) -> float:
         return 0.0
+
+    @classmethod
+    def check_scene(cls, params: dict, bodies: list) -> list[tuple[tuple, str]]:
+        """Problems of ``params`` against the scene's (valid) bodies; none by default."""
+        return []
 
     @classmethod
     def describe(cls) -> str:

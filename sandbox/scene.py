@@ -665,7 +665,8 @@ def _value_at(data, path):
 
 def _semantic_issues(scene: Scene) -> list[tuple[tuple, str]]:
     """Checks that need more than one key or a registry: indices in range, distinct ends, pins, plugins."""
-    return _checks(list(enumerate(scene.bodies)), scene.integrator, list(enumerate(scene.constraints)))
+    return _checks(list(enumerate(scene.bodies)), scene.integrator, list(enumerate(scene.constraints)),
+                   list(scene.bodies))
 
 
 def _partial_semantic_issues(data: dict, errors: list[dict]) -> list[tuple[tuple, str]]:
@@ -691,15 +692,19 @@ def _partial_semantic_issues(data: dict, errors: list[dict]) -> list[tuple[tuple
     integrator = None
     if not any(loc[:1] == ("integrator",) for loc in locs):
         integrator = TypeAdapter(IntegratorChoice).validate_python(data.get("integrator", "symplectic_euler"))
-    return _checks(valid_items("bodies", TypeAdapter(Body)), integrator,
-                   valid_items("constraints", TypeAdapter(ConstraintSpec)))
+    bodies = valid_items("bodies", TypeAdapter(Body))
+    raw_bodies = data.get("bodies")
+    complete = isinstance(raw_bodies, list) and len(bodies) == len(raw_bodies)
+    return _checks(bodies, integrator, valid_items("constraints", TypeAdapter(ConstraintSpec)),
+                   [body for _, body in bodies] if complete else None)
 
 
-def _checks(bodies: list[tuple[int, Any]], integrator, constraints: list[tuple[int, ConstraintSpec]]):
+def _checks(bodies: list[tuple[int, Any]], integrator, constraints: list[tuple[int, ConstraintSpec]],
+            all_bodies: list | None):
     issues = [issue for b, body in bodies for issue in _body_issues(b, body)]
     if integrator is not None:
         issues += _integrator_issues(integrator)
-    return issues + _constraint_issues(constraints)
+    return issues + _constraint_issues(constraints, all_bodies)
 
 
 def _integrator_issues(spec: str | IntegratorSpec) -> list[tuple[tuple, str]]:
@@ -762,8 +767,9 @@ def _body_issues(b: int, body) -> list[tuple[tuple, str]]:
     return issues
 
 
-def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]]) -> list[tuple[tuple, str]]:
-    """Resolve each constraint plugin and check its parameters against its ``params_model``."""
+def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: list | None) -> list[tuple[tuple, str]]:
+    """Resolve each constraint plugin, check its parameters against its ``params_model`` and, when
+    every body is valid (``bodies``), against the scene with the plugin's ``check_scene``."""
     from . import _CONSTRAINTS  # the registry lives in the package, which imports this module
     from .plugins import PluginError
 
@@ -775,23 +781,27 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]]) -> list[tu
             issues.append((("constraints", k, "type"), "obstacle collision is added automatically for the "
                            "scene's 'obstacles' (set stiffness, friction and margin there); remove this entry"))
             continue
+        cls = None
         if spec.type == "relaxation":
             model, params = RelaxationSpec, {"type": "relaxation", **spec.params}
         else:
             try:
-                model, params = getattr(_CONSTRAINTS.get(spec.type), "params_model", None), spec.params
+                cls = _CONSTRAINTS.get(spec.type)
             except PluginError as exc:
                 issues.append((("constraints", k, "type"), str(exc)))
                 continue
-        if model is None:
-            continue
-        try:
-            model.model_validate(params)
-        except ValidationError as exc:
-            for error in exc.errors():
-                known = ["type", *sorted(name for name in model.model_fields if name != "type")]
-                message = _error_message(error, known)
-                issues.append((("constraints", k, *error["loc"]), message))
+            model, params = getattr(cls, "params_model", None), spec.params
+        if model is not None:
+            try:
+                model.model_validate(params)
+            except ValidationError as exc:
+                for error in exc.errors():
+                    known = ["type", *sorted(name for name in model.model_fields if name != "type")]
+                    message = _error_message(error, known)
+                    issues.append((("constraints", k, *error["loc"]), message))
+                continue
+        if cls is not None and bodies is not None:
+            issues += [(("constraints", k, *loc), message) for loc, message in cls.check_scene(params, bodies)]
     return issues
 
 
