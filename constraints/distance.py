@@ -163,42 +163,36 @@ class Distance(Constraint):
             c = ti.max(length - limit * self.rest[k], 0.0)
         return c
 
+    @ti.func
+    def _project_pair(self, x, k, limit, inequality):
+        # x_i += w_i / (w_i + w_j) C r ;  x_j -= w_j / (w_i + w_j) C r
+        w = ti.static(self.system.inv_mass)
+        i, j = self.ends[k][0], self.ends[k][1]
+        w_sum = w[i] + w[j]
+        d = x[j] - x[i]
+        length = d.norm()
+        if w_sum > 0 and length > 1e-12:
+            step = self._violation(k, length, limit, inequality) / (w_sum * length) * d
+            if w[i] > 0:
+                x[i] += w[i] * step
+            if w[j] > 0:
+                x[j] -= w[j] * step
+
     @ti.kernel
     def _gauss_seidel(self, x: ti.template(), limit: float, inequality: ti.i32):
-        w = ti.static(self.system.inv_mass)
         for colour in ti.static(range(len(self.bounds) - 1)):
             ti.loop_config(serialize=self.system.serial)
             for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
-                i, j = self.ends[k][0], self.ends[k][1]
-                w_sum = w[i] + w[j]
-                d = x[j] - x[i]
-                length = d.norm()
-                if w_sum > 0 and length > 1e-12:
-                    # x_i += w_i / (w_i + w_j) C r ;  x_j -= w_j / (w_i + w_j) C r
-                    step = self._violation(k, length, limit, inequality) / (w_sum * length) * d
-                    if w[i] > 0:
-                        x[i] += w[i] * step
-                    if w[j] > 0:
-                        x[j] -= w[j] * step
+                self._project_pair(x, k, limit, inequality)
 
     @ti.kernel
     def _gauss_seidel_passes(self, x: ti.template(), passes: ti.i32, limit: float, inequality: ti.i32):
-        # the same colour-ordered passes as _gauss_seidel, run one after the other in one launch
-        w = ti.static(self.system.inv_mass)
+        # the same colour-ordered passes as _gauss_seidel, one after the other in one launch
         ti.loop_config(serialize=True)
         for _ in range(passes):
             for colour in ti.static(range(len(self.bounds) - 1)):
                 for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
-                    i, j = self.ends[k][0], self.ends[k][1]
-                    w_sum = w[i] + w[j]
-                    d = x[j] - x[i]
-                    length = d.norm()
-                    if w_sum > 0 and length > 1e-12:
-                        step = self._violation(k, length, limit, inequality) / (w_sum * length) * d
-                        if w[i] > 0:
-                            x[i] += w[i] * step
-                        if w[j] > 0:
-                            x[j] -= w[j] * step
+                    self._project_pair(x, k, limit, inequality)
 
     @ti.kernel
     def _jacobi_corrections(self, x: ti.template(), count: ti.i32, limit: float, inequality: ti.i32):
