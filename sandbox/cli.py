@@ -258,7 +258,8 @@ def main(argv=None) -> int:
         _error(str(exc))
         return EXIT_USAGE
     except Diverged as exc:
-        _error(f"{exc}. The render stopped; no video was written.")
+        partial = "the PNG frames written so far are kept" if getattr(args, "frames", None) else "no video was written"
+        _error(f"{exc}. The render stopped; {partial}.")
         return EXIT_DIVERGED
     except (OutputError, BackendError) as exc:
         _error(str(exc))
