@@ -133,3 +133,18 @@ def test_diverging_render_exits_3_and_names_time_and_integrator(tmp_path):
     assert "diverged at t =" in result.stderr and "explicit_euler" in result.stderr
     assert "smaller dt" in result.stderr and "Traceback" not in result.stderr
     assert not out.exists()
+
+
+def test_collapsed_cloth_gets_finite_normals():
+    # zero-area triangles (every particle at one point) must not put NaN into the mesh
+    import sandbox
+    from sandbox.viewer.render import SceneRenderer
+
+    sim = sandbox.Simulation({"dt": 1e-3, "bodies": [{"type": "cloth", "resolution": [5, 4]}]})
+    sim.system.x.fill(0.25)
+    renderer = SceneRenderer(sim)
+    renderer.update()
+    normals = renderer.normal.to_numpy()
+    assert np.isfinite(normals).all()
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, rtol=1e-6)
+    assert np.isfinite(renderer.mesh_normal.to_numpy()).all()
