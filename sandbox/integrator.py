@@ -35,6 +35,11 @@ class Integrator:
        is exact for velocity-carrying methods. Methods that derive velocity
        from positions should derive it from ``system.x`` as it stands at the
        start of the next step.
+    7. Optional, for speed on the CPU: write particle loops as
+       ``for p in range(x.shape[0])`` preceded by
+       ``ti.loop_config(serialize=self.system.serial)``. Launching a parallel
+       loop costs more than a small system's whole loop; the flag is False
+       on GPUs and for large systems.
 
     Attributes:
         name: the registered id (set by the decorator).
