@@ -3,8 +3,8 @@
 import math
 
 import numpy as np
-import taichi as ti
 import pytest
+import taichi as ti
 
 import sandbox
 from sandbox.testing import (

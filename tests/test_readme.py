@@ -13,13 +13,13 @@ MINIMAL = "dt: 0.001\nbodies: [{type: cloth, resolution: [4, 4]}]\n"
 
 
 def blocks(language):
-    return re.findall(rf"```{language}\n(.*?)```", README, flags=re.S)
+    return re.findall(rf"```{language}\n(.*?)```", README, flags=re.DOTALL)
 
 
 @pytest.mark.parametrize("index", range(len(blocks("yaml"))))
 def test_yaml_examples_validate(tmp_path, index):
     text = blocks("yaml")[index]
-    if not re.search(r"^dt:", text, flags=re.M):   # a fragment of extra keys: add the required ones
+    if not re.search(r"^dt:", text, flags=re.MULTILINE):   # a fragment of extra keys: add the required ones
         text = MINIMAL + text
     path = tmp_path / "example.yaml"
     path.write_text(text)

@@ -174,13 +174,13 @@ def test_pause_step_reset_integrator_and_drag(viewer):
     positions = np.array(switched["positions"])
     index = NX * (NY - 1) + NX // 2
     camera, (px, py) = _pixel(positions[index])
-    viewer.xdotool("mousemove", int(round(px)), int(round(py)))
+    viewer.xdotool("mousemove", round(px), round(py))
     viewer.wait_for(lambda s: s["hover"] == index)
     viewer.xdotool("mousedown", "1")
     viewer.wait_for(lambda s: s["grabbed"] == index)
     goal_px = (px + 80, py + 40)
     for k in range(1, 9):  # a drag, not a jump
-        viewer.xdotool("mousemove", int(round(px + 10 * k)), int(round(py + 5 * k)))
+        viewer.xdotool("mousemove", round(px + 10 * k), round(py + 5 * k))
         time.sleep(0.05)
     before = positions[index]
     goal = camera.plane_point(goal_px[0] / WIDTH, 1 - goal_px[1] / HEIGHT, WIDTH / HEIGHT, before)

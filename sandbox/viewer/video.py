@@ -81,7 +81,7 @@ def _window(title: str, size: tuple[int, int], show: bool, fps: float | None = N
     atexit.register(_remove_imgui_ini, _IMGUI_INI.exists())
 
     try:
-        kwargs = {"fps_limit": int(round(fps))} if fps else {}
+        kwargs = {"fps_limit": round(fps)} if fps else {}
         return ti.ui.Window(title, size, vsync=False, show_window=show, pos=(0, 0), **kwargs)
     except RuntimeError as exc:
         if "vulkan" in str(exc).lower():
