@@ -17,6 +17,10 @@ def test_the_library_is_complete():
     expected = {"cape.yaml", "hanging_cloth.yaml", "cloth_on_sphere.yaml", "flag_in_wind.yaml", "curtain.yaml",
                 "rope.yaml", "single_spring.yaml", "euler_explodes.yaml", "euler_spiral.yaml", "stiff_cloth.yaml"}
     assert expected <= set(ALL)
+    cape = sandbox.load_scene(SCENES / "cape.yaml")   # the default: a moving, turning anchor, with wind
+    assert cape.wind is not None and cape.wind.speed > 0
+    assert any(getattr(pin, "motion", None) is not None and pin.motion.type == "orbit" and pin.motion.turn
+               for pin in cape.bodies[0].pins)
 
 
 @pytest.mark.parametrize("name", ALL)

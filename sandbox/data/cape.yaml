@@ -5,12 +5,12 @@
 # up smoothly over the first 1.5 s. The runner's torso is a capsule obstacle
 # on the same orbit, so the cape drapes over its back and streams out behind.
 # Distance constraints keep the cloth from stretching (max 4 %); the soft
-# springs only give it body and bending.
+# springs only give it body and bending, and a gusty breeze blows across.
 #
 # Try: `period: 2.5` for a wilder ride; `turn: false` (the cape keeps facing
 # one way and flaps sideways); `springs: all` in the distance constraint
 # (stiffer cloth); `method: jacobi` in the relaxation; integrator `verlet`
-# or `rk4`; a `wind:` block to blow it about.
+# or `rk4`; `wind: {speed: 4}` for a gale, or no wind at all.
 name: cape
 dt: 0.0016666666666666668   # 10 substeps per 60 Hz frame
 integrator: symplectic_euler
@@ -45,6 +45,12 @@ obstacles:
     name: ground
     point: [0.0, 0.0, 0.0]
     normal: [0.0, 1.0, 0.0]
+wind:                         # a gusty breeze across the carousel; the viewer's panel switches it off
+  direction: [1.0, 0.0, 0.4]
+  speed: 1.5                  # [m/s]
+  coupling: 0.8               # [1/s]
+  gust: 0.6
+  gust_frequency: 0.5         # [Hz]
 camera:                       # frames the carousel: the runner circles x = -1.6 m
   position: [-1.6, 2.6, 5.0]
   target: [-1.6, 0.6, 0.0]
