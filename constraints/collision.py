@@ -57,15 +57,19 @@ class Collision(Constraint, ForceTerm):
         self.count = len(obs)
         self.kind = ti.field(ti.i32, m)
         self.projects = ti.field(ti.i32, m)
+        # the pose at t = 0 and, for moving obstacles, their slot in system.kinematics
+        self.center0 = ti.Vector.field(3, fp, m)
+        kinematics = system.kinematics
+        self.slots = [kinematics.index(o.path) if o.moving else -1 for o in obs]
         self.center, self.center_prev = ti.Vector.field(3, fp, m), ti.Vector.field(3, fp, m)
         self.rot, self.rot_prev = ti.Matrix.field(3, 3, fp, m), ti.Matrix.field(3, 3, fp, m)
         self.axis, self.half = ti.Vector.field(3, fp, m), ti.Vector.field(3, fp, m)
         self.radius, self.margin = ti.field(fp, m), ti.field(fp, m)
         self.stiffness, self.damping, self.friction = ti.field(fp, m), ti.field(fp, m), ti.field(fp, m)
+        self.inv_dt = ti.field(fp, ())
         # per particle and step: total normal push of the projection, and the obstacle touched
         self.push = ti.field(fp, system.n)
         self.contact = ti.field(ti.i32, system.n)
-        self.inv_dt = 0.0
         if obs:
             f = system.to_float
             self.kind.from_numpy(np.array([o.kind for o in obs], dtype=np.int32))
@@ -75,31 +79,14 @@ class Collision(Constraint, ForceTerm):
             for field, key in ((self.radius, "radius"), (self.margin, "margin"), (self.stiffness, "stiffness"),
                                (self.damping, "damping"), (self.friction, "friction")):
                 field.from_numpy(f([getattr(o, key) if key == "radius" else getattr(o.spec, key) for o in obs]))
-            self._poses(0.0, 0.0)
+            poses = [o.state_at(0.0) for o in obs]
+            self.center0.from_numpy(f([o.center for o in obs]))
+            for pair in ((self.center, self.rot), (self.center_prev, self.rot_prev)):
+                pair[0].from_numpy(f([p.center for p in poses]))
+                pair[1].from_numpy(f([p.rotation for p in poses]))
             if any(o.spec.stiffness > 0 or o.spec.damping > 0 for o in obs):
                 system.force_terms.append(self)
         self.contact.fill(-1)
-
-    def _poses(self, t_prev: float, t: float) -> None:
-        # one kernel with an ndarray argument: vector-typed arguments would freeze their precision
-        # at import, and four from_numpy calls per step cost more than the whole projection
-        poses = np.empty((2, len(self.obstacles), 12))
-        for k, time in enumerate((t_prev, t)):
-            for o, obstacle in enumerate(self.obstacles):
-                pose = obstacle.state_at(time)
-                poses[k, o, :3], poses[k, o, 3:] = pose.center, np.asarray(pose.rotation).ravel()
-        self._load_poses(self.system.to_float(poses))
-
-    @ti.kernel
-    def _load_poses(self, poses: ti.types.ndarray()):
-        # poses[0]: at the start of the step, poses[1]: at its end; centre, then rotation row-major
-        for o in range(poses.shape[1]):
-            for i in ti.static(range(3)):
-                self.center_prev[o][i] = poses[0, o, i]
-                self.center[o][i] = poses[1, o, i]
-                for j in ti.static(range(3)):
-                    self.rot_prev[o][i, j] = poses[0, o, 3 + 3 * i + j]
-                    self.rot[o][i, j] = poses[1, o, 3 + 3 * i + j]
 
     # -- geometry -------------------------------------------------------------
 
@@ -141,50 +128,54 @@ class Collision(Constraint, ForceTerm):
                 n = r / length
         return ti.Vector([n[0], n[1], n[2], d], dt=self.system.dtype)
 
-    # -- repulsion force --------------------------------------------------------
+    # -- repulsion force (a fused ForceTerm) --------------------------------------------
 
-    @ti.kernel
-    def _repel(self, x: ti.template(), v: ti.template(), a: ti.template(), count: ti.i32, inv_dt: float):
+    @ti.func
+    def acceleration(self, x, v, p, t):
+        acc = ti.Vector.zero(self.system.dtype, 3)
+        for o in range(ti.static(self.count)):
+            q = self.rot[o].transpose() @ (x[p] - self.center[o])
+            nd = self._distance(o, q)
+            depth = self.margin[o] - nd[3]
+            if depth > 0:
+                n = self.rot[o] @ ti.Vector([nd[0], nd[1], nd[2]])
+                # velocity of the surface point under the particle over the step
+                u = (x[p] - (self.center_prev[o] + self.rot_prev[o] @ q)) * self.inv_dt[None]
+                # f / m = (stiffness depth - damping v_n) n, never pulling
+                fn = self.stiffness[o] * depth - self.damping[o] * (v[p] - u).dot(n)
+                if fn > 0:
+                    acc += fn * n
+        return acc
+
+    # -- projection and friction (fused) -------------------------------------------------
+
+    fused = True
+
+    @ti.func
+    def start(self, dt):
+        """The obstacles' poses at the start and the end of the step; per-step records cleared."""
+        self.inv_dt[None] = 1.0 / dt
+        rot, off = ti.static(self.system.kinematics.rot, self.system.kinematics.off)
+        for o in ti.static(range(self.count)):
+            if ti.static(self.slots[o] >= 0):
+                g = ti.static(self.slots[o])
+                # an obstacle's pose: centre R c0 + d, rotation R (see Obstacle.state_at)
+                self.rot_prev[o] = rot[0, g]
+                self.center_prev[o] = rot[0, g] @ self.center0[o] + off[0, g]
+                self.rot[o] = rot[1, g]
+                self.center[o] = rot[1, g] @ self.center0[o] + off[1, g]
         ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
-            if self.system.inv_mass[p] > 0:
-                for o in range(count):
-                    q = self.rot[o].transpose() @ (x[p] - self.center[o])
-                    nd = self._distance(o, q)
-                    depth = self.margin[o] - nd[3]
-                    if depth > 0:
-                        n = self.rot[o] @ ti.Vector([nd[0], nd[1], nd[2]])
-                        # velocity of the surface point under the particle over the step
-                        u = (x[p] - (self.center_prev[o] + self.rot_prev[o] @ q)) * inv_dt
-                        # f / m = (stiffness depth - damping v_n) n, never pulling
-                        fn = self.stiffness[o] * depth - self.damping[o] * (v[p] - u).dot(n)
-                        if fn > 0:
-                            a[p] += fn * n
-
-    def add_acceleration(self, system, x, v, a, t: float) -> None:
-        self._repel(x, v, a, self.count, self.inv_dt)
-
-    # -- projection and friction --------------------------------------------------
-
-    def begin_step(self, system, t: float, dt: float) -> None:
-        self.inv_dt = 1.0 / dt
-        if any(obstacle.moving for obstacle in self.obstacles):
-            self._poses(t, t + dt)
-        self._clear()
-
-    @ti.kernel
-    def _clear(self):
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(self.push.shape[0]):
+        for p in range(self.system.n):
             self.push[p] = 0.0
             self.contact[p] = -1
 
-    @ti.kernel
-    def _project(self, x: ti.template(), count: ti.i32):
+    @ti.func
+    def relax(self, dt):
+        x = ti.static(self.system.x)
         ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
+        for p in range(self.system.n):
             if self.system.inv_mass[p] > 0:
-                for o in range(count):
+                for o in range(ti.static(self.count)):
                     if self.projects[o]:
                         q = self.rot[o].transpose() @ (x[p] - self.center[o])
                         nd = self._distance(o, q)
@@ -194,10 +185,11 @@ class Collision(Constraint, ForceTerm):
                             self.push[p] += depth
                             self.contact[p] = o
 
-    @ti.kernel
-    def _friction(self, x: ti.template(), x_start: ti.template()):
+    @ti.func
+    def finish(self, dt, x_start: ti.template(), x_free: ti.template()):
+        x = ti.static(self.system.x)
         ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
+        for p in range(self.system.n):
             o = self.contact[p]
             if o >= 0 and self.friction[o] > 0:
                 q = self.rot[o].transpose() @ (x[p] - self.center[o])
@@ -216,25 +208,15 @@ class Collision(Constraint, ForceTerm):
                         q += depth * ti.Vector([nd[0], nd[1], nd[2]])
                     x[p] = self.center[o] + self.rot[o] @ q
 
-    @ti.kernel
-    def _penetration(self, x: ti.template(), count: ti.i32) -> float:
+    @ti.func
+    def worst(self):
+        """The deepest penetration of the margin by a free particle [m]."""
         worst = 0.0
-        for p in x:
+        x = ti.static(self.system.x)
+        for p in range(self.system.n):
             if self.system.inv_mass[p] > 0:
-                for o in range(count):
+                for o in range(ti.static(self.count)):
                     if self.projects[o]:
                         q = self.rot[o].transpose() @ (x[p] - self.center[o])
                         ti.atomic_max(worst, self.margin[o] - self._distance(o, q)[3])
         return worst
-
-    def project(self, system, dt: float) -> None:
-        if self.count:
-            self._project(system.x, self.count)
-
-    def finish_step(self, system, dt: float, x_start, x_free) -> None:
-        if self.count:
-            self._friction(system.x, x_start)
-
-    def residual(self, system) -> float:
-        """The deepest penetration of the margin by a free particle [m]."""
-        return float(self._penetration(system.x, self.count)) if self.count else 0.0

@@ -178,27 +178,18 @@ class Distance(Constraint):
             if w[j] > 0:
                 x[j] -= w[j] * step
 
-    @ti.kernel
-    def _gauss_seidel(self, x: ti.template(), limit: float, inequality: ti.i32):
+    @ti.func
+    def _gauss_seidel(self, x, limit, inequality):
         for colour in ti.static(range(len(self.bounds) - 1)):
             ti.loop_config(serialize=self.system.serial)
             for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
                 self._project_pair(x, k, limit, inequality)
 
-    @ti.kernel
-    def _gauss_seidel_passes(self, x: ti.template(), passes: ti.i32, limit: float, inequality: ti.i32):
-        # the same colour-ordered passes as _gauss_seidel, one after the other in one launch
-        ti.loop_config(serialize=True)
-        for _ in range(passes):
-            for colour in ti.static(range(len(self.bounds) - 1)):
-                for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
-                    self._project_pair(x, k, limit, inequality)
-
-    @ti.kernel
-    def _jacobi_corrections(self, x: ti.template(), count: ti.i32, limit: float, inequality: ti.i32):
+    @ti.func
+    def _jacobi(self, x, limit, inequality):
         w = ti.static(self.system.inv_mass)
         ti.loop_config(serialize=self.system.serial)
-        for k in range(count):
+        for k in range(self.count):
             i, j = self.ends[k][0], self.ends[k][1]
             w_sum = w[i] + w[j]
             d = x[j] - x[i]
@@ -210,12 +201,8 @@ class Distance(Constraint):
                 if c != 0:
                     self.delta[k] = c / (w_sum * length) * d
                     self.active[k] = 1
-
-    @ti.kernel
-    def _jacobi_apply(self, x: ti.template(), omega: float):
-        w = ti.static(self.system.inv_mass)
         ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
+        for p in range(self.system.n):
             if w[p] > 0:
                 total = ti.Vector.zero(self.system.dtype, 3)
                 active = 0
@@ -225,39 +212,32 @@ class Distance(Constraint):
                         total += self.adj_sign[e] * self.delta[k]
                         active += 1
                 if active > 0:  # omega times the average of the corrections on p
-                    x[p] += omega * w[p] / active * total
+                    x[p] += self.omega * w[p] / active * total
 
-    @ti.kernel
-    def _worst(self, x: ti.template(), count: ti.i32, limit: float, inequality: ti.i32) -> float:
+    # -- the contract (fused) -------------------------------------------------------
+
+    fused = True
+
+    @ti.func
+    def relax(self, dt):
+        if ti.static(self.count > 0):
+            limit, inequality = ti.static(self._limit())
+            if ti.static(self.relaxation == "jacobi"):
+                self._jacobi(self.system.x, limit, inequality)
+            else:
+                self._gauss_seidel(self.system.x, limit, inequality)
+
+    @ti.func
+    def worst(self):
+        """The largest violation |d| - l0 (or excess over the stretch limit) [m]."""
         worst = 0.0
-        for k in range(count):
-            i, j = self.ends[k][0], self.ends[k][1]
-            ti.atomic_max(worst, ti.abs(self._violation(k, (x[j] - x[i]).norm(), limit, inequality)))
+        if ti.static(self.count > 0):
+            x = ti.static(self.system.x)
+            limit, inequality = ti.static(self._limit())
+            for k in range(self.count):
+                i, j = self.ends[k][0], self.ends[k][1]
+                ti.atomic_max(worst, ti.abs(self._violation(k, (x[j] - x[i]).norm(), limit, inequality)))
         return worst
-
-    # -- the contract -------------------------------------------------------------
 
     def _limit(self) -> tuple[float, int]:
         return (1.0 + self.max_stretch, 1) if self.max_stretch is not None else (1.0, 0)
-
-    def project(self, system, dt: float) -> None:
-        if not self.count:
-            return
-        limit, inequality = self._limit()
-        if self.relaxation == "jacobi":
-            self._jacobi_corrections(system.x, self.count, limit, inequality)
-            self._jacobi_apply(system.x, self.omega)
-        else:
-            self._gauss_seidel(system.x, limit, inequality)
-
-    def project_passes(self, system, dt: float, n: int) -> None:
-        if self.count and system.serial and self.relaxation != "jacobi":
-            self._gauss_seidel_passes(system.x, n, *self._limit())
-        else:
-            super().project_passes(system, dt, n)
-
-    def residual(self, system) -> float:
-        """The largest violation |d| - l0 (or excess over the stretch limit) [m]."""
-        if not self.count:
-            return 0.0
-        return float(self._worst(system.x, self.count, *self._limit()))

@@ -2,7 +2,7 @@
 
 import taichi as ti
 
-from sandbox import Integrator, register_integrator
+from sandbox import Evaluate, Integrator, Update, register_integrator
 
 __all__ = ["SymplecticEuler"]
 
@@ -18,13 +18,12 @@ class SymplecticEuler(Integrator):
 
     order, evaluations = 1, 1
 
-    @ti.kernel
-    def _kick_drift(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
-            v[p] += dt * a[p]
-            x[p] += dt * v[p]
+    def plan(self) -> list:
+        s = self.system
+        return [Evaluate(s.x, s.v, s.a), Update(self._kick_drift)]
 
-    def step(self, system, dt: float) -> None:
-        system.eval_acceleration(system.x, system.v, system.a)
-        self._kick_drift(system.x, system.v, system.a, dt)
+    @ti.func
+    def _kick_drift(self, p, dt):
+        x, v, a = ti.static(self.system.x, self.system.v, self.system.a)
+        v[p] += dt * a[p]
+        x[p] += dt * v[p]

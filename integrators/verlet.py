@@ -2,7 +2,7 @@
 
 import taichi as ti
 
-from sandbox import Integrator, register_integrator
+from sandbox import Evaluate, Integrator, Once, Update, register_integrator
 
 __all__ = ["Verlet", "VelocityVerlet"]
 
@@ -30,39 +30,38 @@ class Verlet(Integrator):
     order, evaluations = 2, 1
 
     def bind(self, system) -> None:
-        super().bind(system)
         self.a_prev = ti.Vector.field(3, system.dtype, system.n)
+        # history in fields, so a compiled frame carries it from step to step
+        self.started = ti.field(ti.i32, ())
+        self.dt_prev = ti.field(system.dtype, ())
+        super().bind(system)
         self.reset()
 
     def reset(self) -> None:
-        self.dt_prev = None
+        self.started[None] = 0
 
-    @ti.kernel
-    def _start(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
-        # x(dt) = x0 + dt v0 + dt^2/2 a0
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
+    def plan(self) -> list:
+        s = self.system
+        return [Evaluate(s.x, s.v, s.a), Update(self._advance), Once(self._remember)]
+
+    @ti.func
+    def _advance(self, p, dt):
+        x, v, a = ti.static(self.system.x, self.system.v, self.system.a)
+        if self.started[None] == 0:
+            # x(dt) = x0 + dt v0 + dt^2/2 a0
             x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
             v[p] += dt * a[p]
-            self.a_prev[p] = a[p]
-
-    @ti.kernel
-    def _advance(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float, dt_prev: float):
-        # d_n = x_n - x_{n-1} (rescaled to dt);  x_{n+1} = x_n + d_n + dt^2 a_n
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
-            d = dt * (v[p] - 0.5 * dt_prev * self.a_prev[p]) + dt * dt * a[p]
+        else:
+            # d_n = x_n - x_{n-1} (rescaled to dt);  x_{n+1} = x_n + d_n + dt^2 a_n
+            d = dt * (v[p] - 0.5 * self.dt_prev[None] * self.a_prev[p]) + dt * dt * a[p]
             x[p] += d
             v[p] = d / dt + 0.5 * dt * a[p]
-            self.a_prev[p] = a[p]
+        self.a_prev[p] = a[p]
 
-    def step(self, system, dt: float) -> None:
-        system.eval_acceleration(system.x, system.v, system.a)
-        if self.dt_prev is None:
-            self._start(system.x, system.v, system.a, dt)
-        else:
-            self._advance(system.x, system.v, system.a, dt, self.dt_prev)
-        self.dt_prev = dt
+    @ti.func
+    def _remember(self, dt):
+        self.started[None] = 1
+        self.dt_prev[None] = dt
 
 
 @register_integrator("velocity_verlet")
@@ -83,27 +82,23 @@ class VelocityVerlet(Integrator):
     order, evaluations = 2, 2
 
     def bind(self, system) -> None:
-        super().bind(system)
         self.v_pred = ti.Vector.field(3, system.dtype, system.n)
         self.a_new = ti.Vector.field(3, system.dtype, system.n)
+        super().bind(system)
 
-    @ti.kernel
-    def _drift(self, x: ti.template(), v: ti.template(), a: ti.template(), dt: float):
+    def plan(self) -> list:
+        s = self.system
+        return [Evaluate(s.x, s.v, s.a), Update(self._drift), Evaluate(s.x, self.v_pred, self.a_new, 1.0),
+                Update(self._kick)]
+
+    @ti.func
+    def _drift(self, p, dt):
         # x += dt v + dt^2/2 a ;  v_pred = v + dt a
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
-            x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
-            self.v_pred[p] = v[p] + dt * a[p]
+        x, v, a = ti.static(self.system.x, self.system.v, self.system.a)
+        x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
+        self.v_pred[p] = v[p] + dt * a[p]
 
-    @ti.kernel
-    def _kick(self, v: ti.template(), a: ti.template(), dt: float):
+    @ti.func
+    def _kick(self, p, dt):
         # v += dt/2 (a(t) + a(t + dt))
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(v.shape[0]):
-            v[p] += 0.5 * dt * (a[p] + self.a_new[p])
-
-    def step(self, system, dt: float) -> None:
-        system.eval_acceleration(system.x, system.v, system.a)
-        self._drift(system.x, system.v, system.a, dt)
-        system.eval_acceleration(system.x, self.v_pred, self.a_new, system.time + dt)
-        self._kick(system.v, system.a, dt)
+        self.system.v[p] += 0.5 * dt * (self.system.a[p] + self.a_new[p])

@@ -10,7 +10,7 @@ import os
 os.environ.setdefault("ENABLE_TAICHI_HEADER_PRINT", "False")
 
 from .constraint import Constraint
-from .integrator import ButcherTableau, ExplicitRK, Integrator
+from .integrator import ButcherTableau, Evaluate, ExplicitRK, Integrator, Once, Update
 from .plugins import PluginError, PluginInfo, Registry
 from .runtime import BackendError, init
 from .scene import Scene, SceneError, SceneIssue, load_scene
@@ -18,7 +18,7 @@ from .system import ForceTerm, ParticleSystem
 
 __all__ = [
     "Simulation", "Diverged", "Scene", "SceneError", "SceneIssue", "load_scene", "init",
-    "Integrator", "ExplicitRK", "ButcherTableau", "Constraint", "ForceTerm", "ParticleSystem",
+    "Integrator", "ExplicitRK", "ButcherTableau", "Evaluate", "Update", "Once", "Constraint", "ForceTerm", "ParticleSystem",
     "register_integrator", "register_constraint", "integrators", "constraints",
     "integrator_class", "constraint_class", "integrator_plugins", "constraint_plugins",
     "PluginError", "PluginInfo", "BackendError",

@@ -2,7 +2,8 @@
 
 One step of a :class:`~sandbox.Simulation` is the recipe
 
-1. moving pins and obstacles take their pose for the step;
+1. moving pins and obstacles take their pose for the step
+   (:class:`~sandbox.motion.Kinematics`);
 2. **integrate**: the integrator advances ``x`` and ``v`` (forces, including
    any repulsion :class:`~sandbox.system.ForceTerm`, are seen by every stage);
 3. **project**: the positions after the step, ``x_free``, are moved onto the
@@ -36,27 +37,32 @@ class Constraint:
     2. The constructor takes the constraint's scene parameters as keywords.
        Optionally set ``params_model`` to a pydantic model of them: scenes
        are then checked against it on load, with file positions in errors.
-    3. ``bind(system)`` is called once: allocate fields there, and add any
-       :class:`~sandbox.system.ForceTerm` (a repulsion force) to
-       ``system.force_terms`` so every acceleration evaluation sees it.
-       Before it, the solver sets ``relaxation`` (``"gauss_seidel"`` or
-       ``"jacobi"``) and ``omega`` (Jacobi over-relaxation).
-    4. ``begin_step(system, t, dt)`` runs before the integrator's step
-       (move obstacles to their pose, clear per-step records).
-    5. ``project(system, dt)`` is ONE relaxation pass: move ``system.x``
-       towards the constraint, in Taichi kernels, without races (colour the
-       constraints, or gather Jacobi corrections per particle) so results are
-       the same bit for bit, run to run. Pinned particles (``inv_mass == 0``)
-       never move.
-       A constraint may also implement ``project_passes(system, dt, n)``, n
-       passes in one go (one kernel launch instead of n): the solver uses it
-       when this is the only constraint and no tolerance is set. It must give
-       the same positions as n calls of ``project``.
-    6. ``finish_step(system, dt, x_start, x_free)`` runs once after the
-       passes (friction): ``x_start`` holds the positions at the start of the
-       step, ``x_free`` those after the integrator, before projection.
-    7. ``residual(system)`` returns the largest remaining violation [m].
-    8. Optionally, the class method ``check_scene(params, bodies)`` returns
+    3. ``bind(system)`` is called once: call ``super().bind(system)``,
+       allocate fields there, and add any :class:`~sandbox.system.ForceTerm`
+       (a repulsion force) to ``system.force_terms`` so every acceleration
+       evaluation sees it. Before it, the solver sets ``relaxation``
+       (``"gauss_seidel"`` or ``"jacobi"``) and ``omega`` (Jacobi
+       over-relaxation).
+    4. Write the parts of a step either as ``ti.func`` methods (fast: set
+       ``fused = True``; the simulation compiles them into its one kernel
+       per step or frame, and the Python-level methods below come for free):
+
+       - ``start(dt)``: before the integrator's step (clear per-step records;
+         moving obstacles read ``system.kinematics``);
+       - ``relax(dt)``: ONE relaxation pass moving ``system.x`` towards the
+         constraint, race-free (colour the constraints, or gather Jacobi
+         corrections per particle) so results are the same bit for bit, run
+         to run; pinned particles (``inv_mass == 0``) never move;
+       - ``finish(dt, x_start, x_free)``: once after the passes (friction);
+         ``x_start`` holds the positions at the start of the step, ``x_free``
+         those after the integrator, before projection;
+       - ``worst()``: returns the largest remaining violation [m];
+
+       or as Python-level methods that launch their own kernels (slow: the
+       simulation then runs every step from Python): ``begin_step(system, t,
+       dt)``, ``project(system, dt)`` (one pass), ``finish_step(system, dt,
+       x_start, x_free)``, ``residual(system)``.
+    5. Optionally, the class method ``check_scene(params, bodies)`` returns
        ``(key path inside the entry, message)`` pairs for parameters that do
        not fit the scene (an index out of range), so ``validate`` reports
        them with their line before anything is built.
@@ -64,28 +70,68 @@ class Constraint:
 
     name: ClassVar[str] = ""
     params_model: ClassVar[Any] = None
+    #: True when start/relax/finish/worst are ti.funcs that compile into the simulation's step
+    fused: ClassVar[bool] = False
     relaxation: str = "gauss_seidel"
     omega: float = 1.0
 
     def bind(self, system) -> None:
         self.system = system
 
+    # -- the fused parts (ti.funcs; the defaults do nothing) ------------------------
+
+    @ti.func
+    def start(self, dt):
+        pass
+
+    @ti.func
+    def relax(self, dt):
+        pass
+
+    @ti.func
+    def finish(self, dt, x_start: ti.template(), x_free: ti.template()):
+        pass
+
+    @ti.func
+    def worst(self):
+        return 0.0
+
+    # -- the Python-level parts (for a fused constraint: its ti.funcs in a kernel) ------
+
     def begin_step(self, system, t: float, dt: float) -> None:
-        """Called before the integrator's step; the default does nothing."""
+        """Called before the integrator's step."""
+        if self.fused:
+            self._start(dt)
 
     def project(self, system, dt: float) -> None:
-        """One relaxation pass towards the constraint; the default does nothing."""
-
-    def project_passes(self, system, dt: float, n: int) -> None:
-        """``n`` relaxation passes; the default calls :meth:`project` ``n`` times."""
-        for _ in range(n):
-            self.project(system, dt)
+        """One relaxation pass towards the constraint."""
+        if self.fused:
+            self._relax(dt)
 
     def finish_step(self, system, dt: float, x_start, x_free) -> None:
-        """Called once after the relaxation passes; the default does nothing."""
+        """Called once after the relaxation passes."""
+        if self.fused:
+            self._finish(dt, x_start, x_free)
 
     def residual(self, system) -> float:
-        return 0.0
+        """The largest remaining violation [m]."""
+        return float(self._worst()) if self.fused else 0.0
+
+    @ti.kernel
+    def _start(self, dt: float):
+        self.start(dt)
+
+    @ti.kernel
+    def _relax(self, dt: float):
+        self.relax(dt)
+
+    @ti.kernel
+    def _finish(self, dt: float, x_start: ti.template(), x_free: ti.template()):
+        self.finish(dt, x_start, x_free)
+
+    @ti.kernel
+    def _worst(self) -> float:
+        return self.worst()
 
     @classmethod
     def check_scene(cls, params: dict, bodies: list) -> list[tuple[tuple, str]]:
@@ -118,24 +164,87 @@ class ConstraintSolver:
                  method: str = "gauss_seidel", omega: float = 1.5):
         self.constraints = list(constraints)
         self.iterations, self.tolerance, self.method, self.omega = int(iterations), float(tolerance), method, omega
-        self.iterations_used = 0
+        self._iterations_used = 0
 
     def __bool__(self) -> bool:
         return bool(self.constraints)
+
+    @property
+    def fused(self) -> bool:
+        return all(c.fused for c in self.constraints)
 
     def bind(self, system) -> None:
         self.system = system
         self.x_start = ti.Vector.field(3, system.dtype, system.n)
         self.x_free = ti.Vector.field(3, system.dtype, system.n)
+        self._used = ti.field(ti.i32, ())
         for constraint in self.constraints:
             constraint.relaxation, constraint.omega = self.method, self.omega
             constraint.bind(system)
 
-    @ti.kernel
-    def _copy(self, source: ti.template(), target: ti.template()):
+    @property
+    def iterations_used(self) -> int:
+        """Passes run in the last step."""
+        if self._iterations_used is None:  # counted in a compiled step: read when asked
+            self._iterations_used = int(self._used[None])
+        return self._iterations_used
+
+    # -- the fused parts --------------------------------------------------------------
+
+    @ti.func
+    def _copy(self, source, target):
         ti.loop_config(serialize=self.system.serial)
-        for p in range(source.shape[0]):
+        for p in range(self.system.n):
             target[p] = source[p]
+
+    @ti.func
+    def start(self, dt):
+        """Before the integrator: remember the positions, let each constraint prepare."""
+        self._copy(self.system.x, self.x_start)
+        for c in ti.static(self.constraints):
+            c.start(dt)
+
+    @ti.func
+    def relax(self, dt):
+        """One pass over every constraint, in order."""
+        for c in ti.static(self.constraints):
+            c.relax(dt)
+
+    @ti.func
+    def worst(self):
+        worst = 0.0
+        for c in ti.static(self.constraints):
+            worst = ti.max(worst, c.worst())
+        return worst
+
+    @ti.func
+    def finish(self, dt):
+        """After the passes: friction, then ``v += (x_projected - x_free) / dt``."""
+        x, v = ti.static(self.system.x, self.system.v)
+        for c in ti.static(self.constraints):
+            c.finish(dt, self.x_start, self.x_free)
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(self.system.n):
+            v[p] += (x[p] - self.x_free[p]) / dt
+
+    @ti.func
+    def project_all(self, dt, iterations, tolerance):
+        """Every pass, friction and the velocity fix, in one serial kernel (a compiled frame)."""
+        self._copy(self.system.x, self.x_free)
+        used = 0
+        for _ in range(iterations):
+            self.relax(dt)
+            used += 1
+            if tolerance > 0 and self.worst() <= tolerance:
+                break
+        self._used[None] = used
+        self.finish(dt)
+
+    # -- Python-level ----------------------------------------------------------------
+
+    @ti.kernel
+    def _copy_kernel(self, source: ti.template(), target: ti.template()):
+        self._copy(source, target)
 
     @ti.kernel
     def _fix_velocities(self, x: ti.template(), v: ti.template(), inv_dt: float):
@@ -145,25 +254,26 @@ class ConstraintSolver:
             v[p] += (x[p] - self.x_free[p]) * inv_dt
 
     def begin_step(self, system, t: float, dt: float) -> None:
-        self._copy(system.x, self.x_start)
+        self._copy_kernel(system.x, self.x_start)
         for constraint in self.constraints:
             constraint.begin_step(system, t, dt)
 
-    def project(self, system, dt: float) -> None:
-        """Relax every constraint, apply friction, then correct the velocities."""
-        self._copy(system.x, self.x_free)
-        if len(self.constraints) == 1 and self.tolerance <= 0:
-            self.constraints[0].project_passes(system, dt, self.iterations)
-            self.iterations_used = self.iterations
-        for k in range(self.iterations if len(self.constraints) > 1 or self.tolerance > 0 else 0):
+    def project_passes(self, system, dt: float) -> None:
+        """Every pass from Python, stopping early at the tolerance; then friction and the velocity fix."""
+        self._copy_kernel(system.x, self.x_free)
+        for k in range(self.iterations):
             for constraint in self.constraints:
                 constraint.project(system, dt)
-            self.iterations_used = k + 1
+            self._iterations_used = k + 1
             if self.tolerance > 0 and self.residual(system) <= self.tolerance:
                 break
         for constraint in self.constraints:
             constraint.finish_step(system, dt, self.x_start, self.x_free)
         self._fix_velocities(system.x, system.v, 1.0 / dt)
+
+    def project(self, system, dt: float) -> None:
+        """Relax every constraint, apply friction, then correct the velocities."""
+        self.project_passes(system, dt)
 
     def residual(self, system) -> float:
         """The largest violation of any constraint at the current positions [m]."""

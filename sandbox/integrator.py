@@ -3,11 +3,39 @@
 
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import ClassVar
+from typing import Any, Callable, ClassVar
 
 import taichi as ti
 
-__all__ = ["Integrator", "ButcherTableau", "ExplicitRK"]
+__all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Update", "Once"]
+
+
+@dataclass(frozen=True)
+class Evaluate:
+    """A stage of an integrator's plan: ``a = a(x, v, t + c dt)`` on the integrator's fields."""
+
+    x: Any
+    v: Any
+    a: Any
+    c: float = 0.0
+
+
+@dataclass(frozen=True)
+class Update:
+    """A stage of an integrator's plan: ``func(p, dt)`` (or ``func(p, dt, arg)``) for every particle.
+
+    ``func`` is a ``ti.func`` of the integrator; ``arg`` a compile-time value (a stage index).
+    """
+
+    func: Callable
+    arg: Any = None
+
+
+@dataclass(frozen=True)
+class Once:
+    """A stage of an integrator's plan: ``func(dt)`` run once (bookkeeping in 0-d fields)."""
+
+    func: Callable
 
 
 @ti.data_oriented
@@ -21,30 +49,40 @@ class Integrator:
     2. Set the class attributes ``order`` (global order of accuracy) and
        ``evaluations`` (acceleration evaluations per step), and give a docstring
        whose first line describes the method.
-    3. ``bind(system)`` is called once per system (and again after
-       :meth:`reset`): allocate every scratch field there. ``step`` must not
-       allocate, and must not copy state to numpy.
-    4. ``step(system, dt)`` advances ``system.x`` and ``system.v`` by ``dt``
-       [s]. It learns about the physics only through
-       ``system.eval_acceleration(x, v, a, t)`` on fields it passes in.
+    3. ``bind(system)`` is called once per system: call ``super().bind(system)``
+       (it sets ``self.system``) and allocate every scratch field there.
+    4. Describe one step of ``dt`` [s] in one of two ways:
+
+       - **a plan** (fast: compiled into the simulation's one kernel per step
+         or frame): ``plan()`` returns a list of :class:`Evaluate` (the
+         acceleration at a trial state), :class:`Update` (a ``ti.func`` applied
+         to every particle) and :class:`Once` stages that advance
+         ``system.x`` and ``system.v``. State between steps lives in fields
+         (a kernel reads Python attributes once, when it compiles).
+       - **a Python-level step** (slow: the simulation then runs every step
+         from Python): override ``step(system, dt)``, launch your own kernels,
+         and see the physics only through
+         ``system.eval_acceleration(x, v, a, t)`` on fields you pass in.
+
+       Never allocate or copy state to numpy during a step.
     5. A method that keeps history (like Verlet's previous position) restarts
        it in ``reset()``; the simulation calls it when the state is changed from
        outside (reset, integrator switch, a dragged particle).
-    6. Constraint projection happens after ``step``; the simulation then adds
+    6. Constraint projection happens after the step; the simulation then adds
        the projection's displacement divided by ``dt`` to ``system.v``, which
        is exact for velocity-carrying methods. Methods that derive velocity
        from positions should derive it from ``system.x`` as it stands at the
        start of the next step.
-    7. Optional, for speed on the CPU: write particle loops as
-       ``for p in range(x.shape[0])`` preceded by
-       ``ti.loop_config(serialize=self.system.serial)``. Launching a parallel
-       loop costs more than a small system's whole loop; the flag is False
-       on GPUs and for large systems.
+    7. In kernels, write particle loops as ``for p in range(system.n)``
+       preceded by ``ti.loop_config(serialize=system.serial)`` and kernel
+       arguments as ``dt: float`` (the run's precision). Launching a parallel
+       loop on the CPU costs more than a small system's whole loop.
 
     Attributes:
         name: the registered id (set by the decorator).
         order: global order of accuracy.
         evaluations: acceleration evaluations per step.
+        system: the bound :class:`~sandbox.ParticleSystem`.
     """
 
     name: ClassVar[str] = ""
@@ -53,12 +91,56 @@ class Integrator:
 
     def bind(self, system) -> None:
         self.system = system
+        self._plan = self.plan()
+
+    def plan(self) -> list | None:
+        """The stages of one step (see the class docstring), or None for a Python-level ``step``."""
+        return None
+
+    @property
+    def fused(self) -> bool:
+        """True if the step is a plan that compiles into the simulation's kernel."""
+        return getattr(self, "_plan", None) is not None
 
     def reset(self) -> None:
         """Forget any history; the next step starts from ``system.x`` and ``system.v``."""
 
     def step(self, system, dt: float) -> None:
-        raise NotImplementedError
+        """One step of ``dt`` from Python: the plan, stage by stage (override for a Python-level method)."""
+        if self._plan is None:
+            raise NotImplementedError(f"{type(self).__name__} defines neither plan() nor step()")
+        t = system.time
+        for k, stage in enumerate(self._plan):
+            if isinstance(stage, Evaluate):
+                system.eval_acceleration(stage.x, stage.v, stage.a, t + stage.c * dt)
+            else:
+                self._run_stage(k, dt)
+
+    @ti.func
+    def advance(self, dt, t):
+        """One step of the plan inside a compiled kernel (the simulation's step calls it)."""
+        for k in ti.static(range(len(self._plan))):
+            if ti.static(isinstance(self._plan[k], Evaluate)):
+                self.system.accelerations(self._plan[k].x, self._plan[k].v, self._plan[k].a,
+                                          t + self._plan[k].c * dt)
+            else:
+                self._stage(k, dt)
+
+    @ti.func
+    def _stage(self, k: ti.template(), dt):
+        if ti.static(isinstance(self._plan[k], Once)):
+            self._plan[k].func(dt)
+        else:
+            ti.loop_config(serialize=self.system.serial)
+            for p in range(self.system.n):
+                if ti.static(_no_arg(self._plan[k])):
+                    self._plan[k].func(p, dt)
+                else:
+                    self._plan[k].func(p, dt, self._plan[k].arg)
+
+    @ti.kernel
+    def _run_stage(self, k: ti.template(), dt: float):
+        self._stage(k, dt)
 
     @classmethod
     def describe(cls) -> str:
@@ -111,56 +193,55 @@ class ExplicitRK(Integrator):
 
     For ``y = (x, v)`` and ``y' = (v, a(x, v, t))`` each stage is
     ``k_i = f(y_n + dt * sum_j a_ij k_j, t_n + c_i dt)`` and the step is
-    ``y_{n+1} = y_n + dt * sum_i b_i k_i``. The stage kernel is generated
-    from the tableau at compile time: zero coefficients cost nothing.
+    ``y_{n+1} = y_n + dt * sum_i b_i k_i``. The plan is generated from the
+    tableau at compile time: zero coefficients cost nothing.
     """
 
     tableau: ClassVar[ButcherTableau]
 
     def bind(self, system) -> None:
-        super().bind(system)
         tab, n, fp = self.tableau, system.n, system.dtype
         # k_i = (kx_i, kv_i): velocity and acceleration at stage i. A stage with an
         # all-zero row of 'a' is evaluated on the current state itself.
-        self._first_row_zero = [all(x == 0 for x in row) for row in tab.a]
-        self.kx = [system.v if zero else ti.Vector.field(3, fp, n) for zero in self._first_row_zero]
+        self._on_state = [all(x == 0 for x in row) for row in tab.a]
+        self.kx = [system.v if here else ti.Vector.field(3, fp, n) for here in self._on_state]
         self.kv = [ti.Vector.field(3, fp, n) for _ in range(tab.stages)]
-        self.xt = ti.Vector.field(3, fp, n) if not all(self._first_row_zero) else system.x
+        self.xt = ti.Vector.field(3, fp, n) if not all(self._on_state) else system.x
+        super().bind(system)
 
-    @ti.kernel
-    def _trial(self, x: ti.template(), v: ti.template(), dt: float, i: ti.template()):
-        # xt = x + dt sum_j a_ij kx_j ;  kx_i = v + dt sum_j a_ij kv_j
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
-            dx = ti.Vector.zero(float, 3)
-            dv = ti.Vector.zero(float, 3)
-            for j in ti.static(range(i)):
-                if ti.static(self.tableau.a[i][j] != 0.0):
-                    dx += self.tableau.a[i][j] * self.kx[j][p]
-                    dv += self.tableau.a[i][j] * self.kv[j][p]
-            self.xt[p] = x[p] + dt * dx
-            self.kx[i][p] = v[p] + dt * dv
-
-    @ti.kernel
-    def _combine(self, x: ti.template(), v: ti.template(), dt: float):
-        # y_{n+1} = y_n + dt sum_i b_i k_i
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(x.shape[0]):
-            dx = ti.Vector.zero(float, 3)
-            dv = ti.Vector.zero(float, 3)
-            for i in ti.static(range(self.tableau.stages)):
-                if ti.static(self.tableau.b[i] != 0.0):
-                    dx += self.tableau.b[i] * self.kx[i][p]
-                    dv += self.tableau.b[i] * self.kv[i][p]
-            x[p] += dt * dx
-            v[p] += dt * dv
-
-    def step(self, system, dt: float) -> None:
-        t0 = system.time
+    def plan(self) -> list:
+        system, stages = self.system, []
         for i in range(self.tableau.stages):
-            if self._first_row_zero[i]:
-                system.eval_acceleration(system.x, system.v, self.kv[i], t0)
+            if self._on_state[i]:
+                stages.append(Evaluate(system.x, system.v, self.kv[i], 0.0))
             else:
-                self._trial(system.x, system.v, dt, i)
-                system.eval_acceleration(self.xt, self.kx[i], self.kv[i], t0 + self.tableau.c[i] * dt)
-        self._combine(system.x, system.v, dt)
+                stages += [Update(self._trial, i), Evaluate(self.xt, self.kx[i], self.kv[i], self.tableau.c[i])]
+        return stages + [Update(self._combine)]
+
+    @ti.func
+    def _trial(self, p, dt, i: ti.template()):
+        # xt = x + dt sum_j a_ij kx_j ;  kx_i = v + dt sum_j a_ij kv_j
+        dx = ti.Vector.zero(self.system.dtype, 3)
+        dv = ti.Vector.zero(self.system.dtype, 3)
+        for j in ti.static(range(i)):
+            if ti.static(self.tableau.a[i][j] != 0.0):
+                dx += self.tableau.a[i][j] * self.kx[j][p]
+                dv += self.tableau.a[i][j] * self.kv[j][p]
+        self.xt[p] = self.system.x[p] + dt * dx
+        self.kx[i][p] = self.system.v[p] + dt * dv
+
+    @ti.func
+    def _combine(self, p, dt):
+        # y_{n+1} = y_n + dt sum_i b_i k_i
+        dx = ti.Vector.zero(self.system.dtype, 3)
+        dv = ti.Vector.zero(self.system.dtype, 3)
+        for i in ti.static(range(self.tableau.stages)):
+            if ti.static(self.tableau.b[i] != 0.0):
+                dx += self.tableau.b[i] * self.kx[i][p]
+                dv += self.tableau.b[i] * self.kv[i][p]
+        self.system.x[p] += dt * dx
+        self.system.v[p] += dt * dv
+
+
+def _no_arg(stage) -> bool:
+    return stage.arg is None

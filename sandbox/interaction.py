@@ -152,13 +152,6 @@ class Interaction:
                    self._restore_inv_mass > 0.0)
         self.grabbed, self.target, self._held_from = None, None, None
 
-    @ti.kernel
-    def _place(self, p: ti.i32, x: ti.template(), v: ti.template(),
-               px: float, py: float, pz: float, vx: float, vy: float, vz: float):
-        # scalars, not vector arguments: a vector type would freeze its precision at import
-        x[p] = ti.Vector([px, py, pz])
-        v[p] = ti.Vector([vx, vy, vz])
-
     def step_frame(self, substeps: int) -> None:
         """Advance ``substeps`` steps, moving the grabbed particle towards :attr:`target`.
 
@@ -168,33 +161,16 @@ class Interaction:
         if self.grabbed is None:
             sim.step(substeps)
             return
-        system, dt = sim.system, float(sim.dt)
-        start, goal = self._held_from, self.target
-        velocity = [float(c) for c in (goal - start) / (substeps * dt)]
-        for k in range(1, substeps + 1):
-            sim.step(1)
-            position = [float(c) for c in start + (goal - start) * (k / substeps)]
-            self._place(self.grabbed, system.x, system.v, *position, *velocity)
-        self._held_from = goal.copy()
+        sim.step(substeps, drag=(self.grabbed, self._held_from, self.target))
+        self._held_from = self.target.copy()
 
     # -- parameters ---------------------------------------------------------------
 
-    @ti.kernel
-    def _scale_springs(self, ks: ti.template(), kd: ti.template(), ks0: ti.types.ndarray(),
-                       kd0: ti.types.ndarray(), fks: float, fkd: float):
-        for s in ks:
-            ks[s] = ks0[s] * fks
-            kd[s] = kd0[s] * fkd
-
     def scale_springs(self, ks_scale: float | None = None, kd_scale: float | None = None) -> None:
         """Set every spring's stiffness and damping to its scene value times a factor."""
-        system = self.simulation.system
         self.ks_scale = self.ks_scale if ks_scale is None else float(ks_scale)
         self.kd_scale = self.kd_scale if kd_scale is None else float(kd_scale)
-        if system.n_springs:
-            arrays = system.arrays
-            self._scale_springs(system.ks, system.kd, system.to_float(arrays.ks), system.to_float(arrays.kd),
-                                self.ks_scale, self.kd_scale)
+        self.simulation.system.scale_springs(self.ks_scale, self.kd_scale)
 
     def reset(self) -> None:
         """After the simulation was reset: drop the grab and apply the spring factors again."""

@@ -75,6 +75,40 @@ class MotionPath:
             return rot, pivot + offset - rot @ pivot
         raise TypeError(f"unknown motion {spec!r}")
 
+    def transforms(self, times) -> np.ndarray:
+        """``(R, d)`` at each of ``times``, packed as a ``(len(times), 12)`` array: R row-major, then d.
+
+        Vectorised for orbits and oscillations (one frame's substeps at once).
+        """
+        times = np.asarray(times, dtype=np.float64)
+        out = np.zeros((len(times), 12))
+        spec, ref = self.spec, self.reference
+        if spec is None:
+            out[:, [0, 4, 8]] = 1.0
+        elif isinstance(spec, OrbitMotion):
+            omega, ramp = 2.0 * math.pi / spec.period, spec.spin_up
+            angle = np.where(times < ramp, 0.5 * omega * times * times / max(ramp, 1e-300),
+                             omega * (times - 0.5 * ramp))
+            k = np.asarray(spec.axis, dtype=np.float64)
+            k = k / np.linalg.norm(k)
+            kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+            rot = (np.eye(3) + np.sin(angle)[:, None, None] * kx
+                   + (1.0 - np.cos(angle))[:, None, None] * (kx @ kx))
+            c = np.asarray(spec.center, dtype=np.float64)
+            if spec.turn:  # x = c + R (x0 - c)
+                out[:, :9], out[:, 9:] = rot.reshape(-1, 9), c - rot @ c
+            else:
+                out[:, [0, 4, 8]] = 1.0
+                out[:, 9:] = rot @ (ref - c) - (ref - c)
+        elif isinstance(spec, OscillateMotion):
+            out[:, [0, 4, 8]] = 1.0
+            out[:, 9:] = np.outer(0.5 - 0.5 * np.cos(2.0 * math.pi * times / spec.period), spec.amplitude)
+        else:
+            for k, t in enumerate(times):
+                rot, d = self.transform(float(t))
+                out[k, :9], out[k, 9:] = np.asarray(rot).ravel(), d
+        return out
+
     def apply(self, points, t: float) -> np.ndarray:
         """``points`` (N×3, at t = 0) moved to time ``t``."""
         rot, d = self.transform(t)
@@ -120,79 +154,127 @@ def pin_groups(scene, arrays) -> list[tuple[np.ndarray, MotionPath]]:
 
 
 @ti.data_oriented
+class Kinematics:
+    """The transforms of every moving pin group and obstacle, at the start and the end of a step.
+
+    ``rot[0, k], off[0, k]`` is path ``k``'s ``(R, d)`` at ``t``, ``rot[1, k], off[1, k]`` at
+    ``t + dt``. The host evaluates the paths (numpy, vectorised over a frame's substeps) into
+    a table of ``(steps + 1, paths, 12)`` and the step loads row ``k`` and ``k + 1`` in the
+    kernel (:meth:`load`), so a frame uploads its poses once. The slow path uploads one
+    step's two rows per step (:meth:`upload`).
+
+    Args:
+        paths: the :class:`MotionPath` of each moving object.
+        dtype: the system's float type.
+    """
+
+    def __init__(self, paths: list[MotionPath], dtype):
+        self.paths = list(paths)
+        self.dtype = dtype
+        m = max(len(self.paths), 1)
+        # fields, not kernel arguments: vector-typed arguments would freeze their precision at import
+        self.rot = ti.Matrix.field(3, 3, dtype, (2, m))
+        self.off = ti.Vector.field(3, dtype, (2, m))
+        self.rot.fill(0.0)
+        self.off.fill(0.0)
+        self._empty = np.zeros((2, 1, 12), dtype=np.float32 if dtype == ti.f32 else np.float64)
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def index(self, path: MotionPath) -> int:
+        return next(k for k, p in enumerate(self.paths) if p is path)
+
+    def table(self, t0: float, dt: float, steps: int) -> np.ndarray:
+        """Transforms at ``t0 + k dt`` for ``k = 0 .. steps``: ``(steps + 1, paths, 12)``."""
+        if not self.paths:
+            return self._empty
+        times = t0 + dt * np.arange(steps + 1)
+        table = np.stack([path.transforms(times) for path in self.paths], axis=1)
+        return np.ascontiguousarray(table, dtype=self._empty.dtype)
+
+    @ti.func
+    def load(self, poses: ti.template(), k):
+        """Rows ``k`` (start of the step) and ``k + 1`` (its end) of a :meth:`table` into the fields."""
+        for g in range(ti.static(len(self.paths))):
+            for end in ti.static(range(2)):
+                for i in ti.static(range(3)):
+                    self.off[end, g][i] = poses[k + end, g, 9 + i]
+                    for j in ti.static(range(3)):
+                        self.rot[end, g][i, j] = poses[k + end, g, 3 * i + j]
+
+    @ti.kernel
+    def _load(self, poses: ti.types.ndarray()):
+        self.load(poses, 0)
+
+    def upload(self, t: float, dt: float) -> None:
+        """Load the transforms at ``t`` and ``t + dt`` (one kernel with an ndarray argument)."""
+        if self.paths:
+            self._load(self.table(t, dt, 1))
+
+
+@ti.data_oriented
 class PinDriver:
     """Moves pinned particles along their motions; see the module docstring.
 
     Args:
         system: the :class:`~sandbox.system.ParticleSystem`.
         groups: ``(global indices, MotionPath)`` per pin group, from :func:`pin_groups`.
+        kinematics: the :class:`Kinematics` that holds the groups' paths.
     """
 
-    def __init__(self, system, groups: list[tuple[np.ndarray, MotionPath]]):
+    def __init__(self, system, groups: list[tuple[np.ndarray, MotionPath]], kinematics: Kinematics):
         self.system = system
+        self.kinematics = kinematics
         self.paths = [path for _, path in groups]
-        count, n_groups = max(sum(len(index) for index, _ in groups), 1), max(len(groups), 1)
-        self.index = ti.field(ti.i32, count)
-        self.group = ti.field(ti.i32, count)
-        self.x0 = ti.Vector.field(3, system.dtype, count)
-        # transforms of each group at the start and the end of the step; fields, not kernel
-        # arguments, because vector-typed arguments freeze their precision at import
-        self.rot0, self.rot1 = ti.Matrix.field(3, 3, system.dtype, n_groups), ti.Matrix.field(3, 3, system.dtype, n_groups)
-        self.off0, self.off1 = ti.Vector.field(3, system.dtype, n_groups), ti.Vector.field(3, system.dtype, n_groups)
+        self.count = sum(len(index) for index, _ in groups)
+        m = max(self.count, 1)
+        self.index = ti.field(ti.i32, m)
+        self.slot = ti.field(ti.i32, m)   # the group's path in the kinematics table
+        self.x0 = ti.Vector.field(3, system.dtype, m)
         if groups:
             index = np.concatenate([index for index, _ in groups])
             self.index.from_numpy(index.astype(np.int32))
-            self.group.from_numpy(np.concatenate([np.full(len(i), g) for g, (i, _) in enumerate(groups)]).astype(np.int32))
+            slots = [np.full(len(i), kinematics.index(path)) for i, path in groups]
+            self.slot.from_numpy(np.concatenate(slots).astype(np.int32))
             self.x0.from_numpy(system.to_float(system.arrays.positions[index]))
 
     def __bool__(self) -> bool:
         return bool(self.paths)
 
-    def _upload(self, t0: float, t1: float) -> None:
-        # one kernel with an ndarray argument instead of four from_numpy calls per step
-        poses = np.empty((2, len(self.paths), 12))
-        for k, time in enumerate((t0, t1)):
-            for g, path in enumerate(self.paths):
-                r, d = path.transform(time)
-                poses[k, g, :9], poses[k, g, 9:] = np.asarray(r).ravel(), d
-        self._load(self.system.to_float(poses))
+    @ti.func
+    def _at(self, k, end):
+        g = self.slot[k]
+        return self.kinematics.rot[end, g] @ self.x0[k] + self.kinematics.off[end, g]
 
-    @ti.kernel
-    def _load(self, poses: ti.types.ndarray()):
-        # poses[0]: transforms at t, poses[1]: at t + dt; rotation row-major, then offset
-        for g in range(poses.shape[1]):
-            for i in ti.static(range(3)):
-                self.off0[g][i] = poses[0, g, 9 + i]
-                self.off1[g][i] = poses[1, g, 9 + i]
-                for j in ti.static(range(3)):
-                    self.rot0[g][i, j] = poses[0, g, 3 * i + j]
-                    self.rot1[g][i, j] = poses[1, g, 3 * i + j]
-
-    @ti.kernel
-    def _drive(self, x: ti.template(), v: ti.template(), inv_dt: float):
+    @ti.func
+    def drive(self, dt):
+        """Before the step: pins at ``x(t)`` with the velocity of the coming step."""
+        x, v, w = ti.static(self.system.x, self.system.v, self.system.inv_mass)
         ti.loop_config(serialize=self.system.serial)
-        for k in range(self.index.shape[0]):
-            p, g = self.index[k], self.group[k]
-            if self.system.inv_mass[p] == 0:  # unpinned in the viewer: no longer driven
-                start = self.rot0[g] @ self.x0[k] + self.off0[g]
+        for k in range(ti.static(self.count)):
+            p = self.index[k]
+            if w[p] == 0:  # unpinned in the viewer: no longer driven
+                start = self._at(k, 0)
                 x[p] = start
-                v[p] = (self.rot1[g] @ self.x0[k] + self.off1[g] - start) * inv_dt
+                v[p] = (self._at(k, 1) - start) / dt
 
-    @ti.kernel
-    def _place(self, x: ti.template(), v: ti.template(), inv_dt: float):
+    @ti.func
+    def place(self, dt):
+        """After the step: pins exactly at the end of their path's step, with its velocity."""
+        x, v, w = ti.static(self.system.x, self.system.v, self.system.inv_mass)
         ti.loop_config(serialize=self.system.serial)
-        for k in range(self.index.shape[0]):
-            p, g = self.index[k], self.group[k]
-            if self.system.inv_mass[p] == 0:
-                end = self.rot1[g] @ self.x0[k] + self.off1[g]
-                v[p] = (end - (self.rot0[g] @ self.x0[k] + self.off0[g])) * inv_dt
+        for k in range(ti.static(self.count)):
+            p = self.index[k]
+            if w[p] == 0:
+                end = self._at(k, 1)
+                v[p] = (end - self._at(k, 0)) / dt
                 x[p] = end
 
-    def drive(self, system, t: float, dt: float) -> None:
-        """Before the step: pins at ``x(t)`` with the velocity of the coming step."""
-        self._upload(t, t + dt)
-        self._drive(system.x, system.v, 1.0 / dt)
+    @ti.kernel
+    def _drive(self, dt: float):
+        self.drive(dt)
 
-    def place(self, system, dt: float) -> None:
-        """After the step: pins exactly at the end of their path's step, with its velocity."""
-        self._place(system.x, system.v, 1.0 / dt)
+    @ti.kernel
+    def _place(self, dt: float):
+        self.place(dt)

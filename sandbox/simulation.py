@@ -10,11 +10,12 @@ from . import runtime
 from .build import build_arrays
 from .constraint import ConstraintSolver
 from .integrator import Integrator
-from .motion import PinDriver, pin_groups
+from .motion import Kinematics, PinDriver, pin_groups
 from .obstacles import obstacles_from_scene
 from .plugins import PluginError
 from .scene import Scene, SceneError, SceneIssue, load_scene
-from .system import ParticleSystem
+from .step import CompiledStep
+from .system import ParticleSystem, is_fused_term
 from .wind import Wind
 
 __all__ = ["Simulation", "Diverged"]
@@ -58,7 +59,7 @@ class Simulation:
     energy_growth_limit = 1e4
 
     def __init__(self, scene: Scene | dict | str | Path, arch: str = "cpu", precision: str = "f32",
-                 integrator=None):
+                 integrator=None, fused: bool = True):
         from . import _INTEGRATORS
 
         self.scene = load_scene(scene)
@@ -66,10 +67,16 @@ class Simulation:
         runtime.init(arch, precision)
         self._generation = runtime.generation
         self._registry = _INTEGRATORS
+        #: run built-in parts as one compiled kernel per step or frame (False: every part from Python)
+        self.fused = fused
+        self._compiled: CompiledStep | None = None
         self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
         #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``state_at(t)`` gives each pose)
         self.obstacles = obstacles_from_scene(self.scene)
-        self._pins = PinDriver(self.system, pin_groups(self.scene, self.system.arrays))
+        groups = pin_groups(self.scene, self.system.arrays)
+        paths = [path for _, path in groups] + [o.path for o in self.obstacles if o.moving]
+        self.system.kinematics = Kinematics(paths, self.system.dtype)
+        self._pins = PinDriver(self.system, groups, self.system.kinematics)
         self.solver = self._build_solver()
         #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
         self.wind = Wind(self.scene.wind)
@@ -103,6 +110,7 @@ class Simulation:
                 raise TypeError(f"bad parameters for integrator '{spec}': {exc}") from None
         instance.bind(self.system)
         self.integrator = instance
+        self._compiled = None
 
     def _build_solver(self) -> ConstraintSolver:
         from . import _CONSTRAINTS
@@ -141,31 +149,72 @@ class Simulation:
         """Simulated time [s]."""
         return self.system.time
 
-    def step(self, n: int = 1) -> None:
+    @property
+    def runs_fused(self) -> bool:
+        """True if steps run as compiled kernels: ``fused`` is on and every part has a fused form."""
+        return (self.fused and self.integrator.fused and self.solver.fused
+                and all(is_fused_term(term) for term in self.system.force_terms))
+
+    def step(self, n: int = 1, drag=None) -> None:
         """Advance ``n`` steps of ``self.dt``.
 
         Each step: moving pins and obstacles take their pose, the integrator
         steps, pins are placed on their path, then the constraints are
         projected and the velocities fixed (see :mod:`sandbox.constraint`).
+
+        Args:
+            drag: ``(particle, start, goal)``: move a held particle (``inv_mass``
+                0) kinematically from ``start`` to ``goal`` [m] over these steps,
+                placing it after each one, with the matching velocity (the
+                viewer's mouse).
         """
         self._check_alive()
-        system, integrator, dt = self.system, self.integrator, float(self.dt)
-        pins, solver = self._pins, self.solver
-        for _ in range(int(n)):
-            t = system.time
-            if pins:
-                pins.drive(system, t, dt)
-            if solver:
-                solver.begin_step(system, t, dt)
-            integrator.step(system, dt)
-            if pins:
-                pins.place(system, dt)
-            if solver:
-                solver.project(system, dt)
-            system.time += dt
-            self.steps += 1
+        n = int(n)
+        if self.runs_fused:
+            self._step_fused(n, drag)
+        else:
+            for k in range(n):
+                self._step_python(drag, k, n)
+                self.steps += 1
+                if self.steps % self.check_interval == 0:
+                    self.check_divergence()
+
+    def _step_fused(self, n: int, drag) -> None:
+        key = (id(self.integrator), tuple(id(term) for term in self.system.force_terms))
+        if self._compiled is None or self._compiled_key != key:
+            self._compiled, self._compiled_key = CompiledStep(self), key
+        system, dt, done = self.system, float(self.dt), 0
+        while done < n:
+            # chunks end on the divergence checks, as they do step by step
+            chunk = min(n - done, self.check_interval - self.steps % self.check_interval)
+            self._compiled.run(chunk, system.time, dt, drag, done, n)
+            for _ in range(chunk):
+                system.time += dt
+            self.steps += chunk
+            done += chunk
             if self.steps % self.check_interval == 0:
                 self.check_divergence()
+
+    def _step_python(self, drag, k: int, n: int) -> None:
+        system, dt = self.system, float(self.dt)
+        pins, solver = self._pins, self.solver
+        t = system.time
+        if len(system.kinematics):
+            system.kinematics.upload(t, dt)
+        if pins:
+            pins._drive(dt)
+        if solver:
+            solver.begin_step(system, t, dt)
+        self.integrator.step(system, dt)
+        if pins:
+            pins._place(dt)
+        if solver:
+            solver.project(system, dt)
+        if drag is not None:
+            p, start, goal = drag
+            start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)
+            system.set_particle(int(p), start + (goal - start) * ((k + 1) / n), (goal - start) / (n * dt))
+        system.time += dt
 
     @property
     def constraint_residual(self) -> float:
@@ -187,13 +236,12 @@ class Simulation:
         """Raise :class:`Diverged` if the state is not finite or the energy ran away."""
         system = self.system
         reason = None
-        if not system.state_is_finite():
+        finite, energy = system.health()
+        if not finite:
             reason = "positions or velocities are no longer finite"
-        else:
-            e = system.energy()
-            if e["kinetic"] + e["spring"] > self.energy_growth_limit * self._energy_scale:
-                reason = (f"kinetic + spring energy {e['kinetic'] + e['spring']:.3g} J exceeds "
-                          f"{self.energy_growth_limit:g} x the scene's energy scale {self._energy_scale:.3g} J")
+        elif energy > self.energy_growth_limit * self._energy_scale:
+            reason = (f"kinetic + spring energy {energy:.3g} J exceeds "
+                      f"{self.energy_growth_limit:g} x the scene's energy scale {self._energy_scale:.3g} J")
         if reason:
             raise Diverged(system.time, self.integrator_name, float(self.dt), reason)
 
@@ -242,3 +290,4 @@ class Simulation:
         if self._generation != runtime.generation:
             raise RuntimeError("this Simulation's Taichi fields are gone: Taichi was re-initialised for "
                                f"another arch or precision (now {runtime.current()}); create it again")
+

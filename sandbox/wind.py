@@ -17,15 +17,21 @@ import math
 import numpy as np
 import taichi as ti
 
+from . import runtime
 from .scene import WindSpec
 from .system import ForceTerm
 
 __all__ = ["Wind"]
 
+_PARAMS = ("speed", "coupling", "gust", "gust_frequency", "enabled")
+
 
 @ti.data_oriented
 class Wind(ForceTerm):
-    """A :class:`~sandbox.system.ForceTerm` for the scene's ``wind:`` key.
+    """A fused :class:`~sandbox.system.ForceTerm` for the scene's ``wind:`` key.
+
+    The parameters are runtime values (fields): the viewer changes them
+    between frames without recompiling the step.
 
     Attributes:
         direction: unit vector the air moves to.
@@ -33,40 +39,50 @@ class Wind(ForceTerm):
         coupling: drag rate towards the air velocity [1/s].
         gust: relative gust amplitude (0 = steady).
         gust_frequency: [Hz].
-        enabled: switched by the viewer; a disabled wind costs nothing.
+        enabled: switched by the viewer; a disabled wind adds nothing.
     """
 
     def __init__(self, spec: WindSpec | None = None):
         spec = spec or WindSpec(enabled=False)
         d = np.asarray(spec.direction, dtype=np.float64)
+        self._values = {}
+        # (d_x, d_y, d_z, speed, coupling, gust, omega = 2 pi f, on) as one small field
+        fp = runtime.float_type()
+        self._field = ti.field(fp, 8)
+        self._np_type = np.float32 if fp == ti.f32 else np.float64
         self.direction = tuple(float(c) for c in d / np.linalg.norm(d))
-        self.speed = spec.speed
-        self.coupling = spec.coupling
-        self.gust = spec.gust
-        self.gust_frequency = spec.gust_frequency
-        self.enabled = spec.enabled
+        for key in _PARAMS:
+            setattr(self, key, getattr(spec, key))
+
+    def __setattr__(self, key, value):
+        object.__setattr__(self, key, value)
+        if key in _PARAMS or key == "direction":
+            self._values[key] = value
+            if len(self._values) == len(_PARAMS) + 1:
+                self._sync()
+
+    def _sync(self) -> None:
+        v = self._values
+        packed = [*v["direction"], float(v["speed"]), float(v["coupling"]), float(v["gust"]),
+                  2.0 * math.pi * float(v["gust_frequency"]), 1.0 if self.active else 0.0]
+        if packed != getattr(self, "_packed", None):
+            object.__setattr__(self, "_packed", packed)
+            self._field.from_numpy(np.asarray(packed, dtype=self._np_type))
 
     @property
     def active(self) -> bool:
-        return self.enabled and self.speed > 0.0
+        return bool(self._values.get("enabled")) and float(self._values.get("speed", 0.0)) > 0.0
 
-    @ti.kernel
-    def _add(self, x: ti.template(), v: ti.template(), a: ti.template(), inv_mass: ti.template(),
-             dx: float, dy: float, dz: float, speed: float, coupling: float, gust: float, omega: float,
-             t: float, serial: ti.template()):
-        # scalars, not a vector argument: a vector type would freeze its precision at import
-        d = ti.Vector([dx, dy, dz])
-        ti.loop_config(serialize=serial)
-        for p in range(x.shape[0]):
-            if inv_mass[p] > 0:
-                # gusts are advected with the air: the phase is constant along x - u t
-                phase = omega * (t - d.dot(x[p]) / speed)
-                g = 0.6 * ti.sin(phase) + 0.4 * ti.sin(2.31 * phase + 1.0)
-                u = speed * (1.0 + gust * g) * d
-                a[p] += coupling * (u - v[p])   # a = coupling (u - v)
-
-    def add_acceleration(self, system, x, v, a, t: float) -> None:
-        if self.active:
-            self._add(x, v, a, system.inv_mass, *self.direction, float(self.speed),
-                      float(self.coupling), float(self.gust), 2.0 * math.pi * float(self.gust_frequency),
-                      float(t), system.serial)
+    @ti.func
+    def acceleration(self, x, v, p, t):
+        w = ti.static(self._field)
+        acc = ti.Vector.zero(w.dtype, 3)
+        if w[7] > 0:
+            d = ti.Vector([w[0], w[1], w[2]])
+            speed = w[3]
+            # gusts are advected with the air: the phase is constant along x - u t
+            phase = w[6] * (t - d.dot(x[p]) / speed)
+            g = 0.6 * ti.sin(phase) + 0.4 * ti.sin(2.31 * phase + 1.0)
+            u = speed * (1.0 + w[5] * g) * d
+            acc = w[4] * (u - v[p])   # a = coupling (u - v)
+        return acc

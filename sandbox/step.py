@@ -1,0 +1,145 @@
+"""The compiled step: one kernel per step, or per frame, assembled from the plugins' parts.
+
+A :class:`~sandbox.Simulation` whose integrator has a plan, whose force terms
+are fused and whose constraints are fused (every built-in) runs through a
+:class:`CompiledStep`. Its kernels inline, at compile time (``ti.static`` over
+the plugin lists), the step recipe of :mod:`sandbox.constraint`:
+
+1. the kinematic poses of the step (row ``k`` and ``k + 1`` of a table the
+   host computes once per launch, :class:`~sandbox.motion.Kinematics`);
+2. pins to ``x(t)`` with the velocity of their path;
+3. the solver remembers the positions, each constraint starts its step;
+4. the integrator's plan (its :class:`~sandbox.Evaluate` stages expand into
+   the system's force loops: springs, gravity, drag and every force term);
+5. pins exactly to ``x(t + dt)``;
+6. relaxation passes, friction and the velocity fix;
+7. a dragged particle to its place on the hand's path.
+
+**Frame mode** (the CPU, systems up to
+:data:`~sandbox.system.SERIAL_FORCE_PARTICLES`): the loop over a frame's
+substeps is inside the kernel and everything runs serially, so a frame of ten
+substeps is one launch. **Step mode** (GPUs and large systems): the loops are
+parallel, so a step is one launch, plus one per relaxation pass and one to
+finish when there are constraints (a parallel loop cannot be nested in a
+runtime loop of passes).
+
+The integrator and the constraints know nothing of each other or of the
+force terms: each contributes ``ti.func`` s, and this module only orders them.
+"""
+
+
+import taichi as ti
+
+__all__ = ["CompiledStep"]
+
+
+@ti.data_oriented
+class CompiledStep:
+    """The kernels of one simulation's step for its current integrator and plugins.
+
+    Args:
+        simulation: the :class:`~sandbox.Simulation`; its integrator, force terms and
+            constraints must all be fused (see ``Simulation.fused``).
+    """
+
+    def __init__(self, simulation):
+        self.system = simulation.system
+        self.integrator = simulation.integrator
+        self.solver = simulation.solver
+        self.pins = simulation._pins
+        self.kinematics = simulation.system.kinematics
+        #: the substep loop inside the kernel (serial), or one launch per step (parallel)
+        self.frame_mode = self.system.serial_forces
+        self.has_constraints = bool(self.solver)
+
+    # -- the parts, in order ------------------------------------------------------------
+
+    @ti.func
+    def _integrate(self, poses: ti.template(), k, t, dt):
+        if ti.static(len(self.kinematics) > 0):
+            self.kinematics.load(poses, k)
+        if ti.static(bool(self.pins)):
+            self.pins.drive(dt)
+        if ti.static(self.has_constraints):
+            self.solver.start(dt)
+        self.integrator.advance(dt, t)
+        if ti.static(bool(self.pins)):
+            self.pins.place(dt)
+
+    @ti.func
+    def _hand(self, hand, fraction, sx, sy, sz, gx, gy, gz, speed):
+        # the dragged particle on the straight line from where it was to the mouse's target
+        start, goal = ti.Vector([sx, sy, sz]), ti.Vector([gx, gy, gz])
+        self.system.x[hand] = start + (goal - start) * fraction
+        self.system.v[hand] = (goal - start) * speed
+
+    # -- frame mode ---------------------------------------------------------------------
+
+    @ti.kernel
+    def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, iterations: ti.i32,
+               tolerance: float, hand: ti.i32, k0: ti.i32, n_hand: ti.i32,
+               sx: float, sy: float, sz: float, gx: float, gy: float, gz: float):
+        # (the hand's points as scalars: vector-typed arguments would freeze their precision at import)
+        ti.loop_config(serialize=True)
+        for k in range(steps):
+            self._integrate(poses, k, t0 + k * dt, dt)
+            if ti.static(self.has_constraints):
+                self.solver.project_all(dt, iterations, tolerance)
+            if hand >= 0:
+                self._hand(hand, (k0 + k + 1) / n_hand, sx, sy, sz, gx, gy, gz, 1.0 / (n_hand * dt))
+
+    # -- step mode ----------------------------------------------------------------------
+
+    @ti.kernel
+    def _step(self, poses: ti.types.ndarray(), k: ti.i32, t: float, dt: float, hand: ti.i32, fraction: float,
+              sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+        self._integrate(poses, k, t, dt)
+        if ti.static(self.has_constraints):
+            self.solver._copy(self.system.x, self.solver.x_free)
+        else:
+            if hand >= 0:
+                self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+
+    @ti.kernel
+    def _pass(self, dt: float):
+        self.solver.relax(dt)
+
+    @ti.kernel
+    def _finish(self, dt: float, hand: ti.i32, fraction: float,
+                sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+        self.solver.finish(dt)
+        if hand >= 0:
+            self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+
+    # -- driving ------------------------------------------------------------------------
+
+    def run(self, steps: int, t0: float, dt: float, drag=None, k0: int = 0, n_drag: int = 1) -> None:
+        """Advance ``steps`` steps of ``dt`` from time ``t0`` (the caller keeps the clock).
+
+        Args:
+            drag: ``(particle, start, goal)``: the particle is placed at
+                ``start + (goal - start) (k0 + k + 1) / n_drag`` after step ``k``.
+        """
+        poses = self.kinematics.table(t0, dt, steps)
+        hand, start, goal = (-1, (0.0,) * 3, (0.0,) * 3) if drag is None else drag
+        start, goal = [float(c) for c in start], [float(c) for c in goal]
+        solver = self.solver
+        if self.frame_mode:
+            self._frame(poses, steps, t0, dt, solver.iterations if solver else 0,
+                        solver.tolerance if solver else 0.0, hand, k0, n_drag, *start, *goal)
+            if solver:
+                solver._iterations_used = None  # counted in the kernel; read when asked
+            return
+        speed = 1.0 / (n_drag * dt)
+        for k in range(steps):
+            fraction = (k0 + k + 1) / n_drag
+            self._step(poses, k, t0 + k * dt, dt, hand, fraction, *start, *goal, speed)
+            if solver:
+                used = 0
+                for _ in range(solver.iterations):
+                    self._pass(dt)
+                    used += 1
+                    if solver.tolerance > 0 and solver.residual(self.system) <= solver.tolerance:
+                        break
+                solver._iterations_used = used
+                self._finish(dt, hand, fraction, *start, *goal, speed)
