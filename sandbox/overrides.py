@@ -11,38 +11,46 @@ from __future__ import annotations
 
 import copy
 
+from .limits import LIMITS, Limits
 from .scene import SceneError, SceneIssue
 from .yamlio import YamlError, load_yaml
 
 __all__ = ["parse_override", "apply_overrides"]
 
 
-def parse_override(text: str) -> tuple[tuple, object]:
+def parse_override(text: str, limits: Limits | None = None) -> tuple[tuple, object]:
     """``"bodies.0.mass=2"`` → ``(("bodies", 0, "mass"), 2)``.
 
     Raises:
-        SceneError: for text without ``=``, an empty key, or a bad value.
+        SceneError: for text without ``=``, an empty key, a bad value, or a key or value that nests
+            deeper than ``limits.nesting``.
     """
+    limits = limits or LIMITS
     key, sep, raw = text.partition("=")
     key = key.strip()
     if not sep or not key or any(not part for part in key.split(".")):
-        raise SceneError([SceneIssue("", f"--set '{text}': expected key.path=value, "
+        raise SceneError([SceneIssue("", f"--set '{text[:80]}': expected key.path=value, "
                                          "e.g. --set bodies.0.springs.structural.ks=800")])
-    path = tuple(int(p) if p.isdigit() else p for p in key.split("."))
+    parts = key.split(".")
+    if len(parts) > limits.nesting:
+        raise SceneError([SceneIssue(".".join(parts[:6]) + "...", f"--set: the key has more than {limits.nesting} "
+                                                                  "parts (limit nesting)")])
+    path = tuple(int(p) if p.isascii() and p.isdigit() else p for p in parts)
     if not raw.strip():
         return path, None
     try:
-        value = load_yaml("--set", text=raw).data
+        value = load_yaml("--set", text=raw, limits=limits).data
     except YamlError as exc:
-        raise SceneError([SceneIssue(key, f"--set: cannot read the value '{raw}': {exc.message}")]) from None
+        shown = raw if len(raw) <= 60 else raw[:57] + "..."
+        raise SceneError([SceneIssue(key, f"--set: cannot read the value '{shown}': {exc.message}")]) from None
     return path, value
 
 
-def apply_overrides(data, overrides) -> object:
+def apply_overrides(data, overrides, limits: Limits | None = None) -> object:
     """A copy of the scene ``data`` (plain dicts and lists) with each override applied in order."""
     data = copy.deepcopy(data)
     for text in overrides:
-        path, value = parse_override(text)
+        path, value = parse_override(text, limits)
         key = ".".join(str(p) for p in path)
         node = data
         for depth, part in enumerate(path):

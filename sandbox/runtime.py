@@ -30,9 +30,11 @@ def init(arch: str = "cpu", precision: str = "f32") -> str:
     """Initialise Taichi for ``arch`` and ``precision`` unless it already is.
 
     ``gpu`` tries CUDA, Vulkan and Metal in turn and falls back to the CPU with
-    a warning. An explicitly named GPU backend that is missing is an error.
-    Changing arch or precision later resets Taichi, which invalidates every
-    field (and so every :class:`~sandbox.Simulation`) made before.
+    a warning. An explicitly named GPU backend that is missing is an error,
+    found before anything is reset: the runtime in use and its simulations
+    carry on. Changing arch or precision later resets Taichi, which
+    invalidates every field (and so every :class:`~sandbox.Simulation`) made
+    before.
 
     Returns:
         The backend actually in use (``"x64"``, ``"arm64"``, ``"cuda"``, ``"vulkan"``, ``"metal"``).
@@ -44,27 +46,62 @@ def init(arch: str = "cpu", precision: str = "f32") -> str:
         raise ValueError(f"unknown precision '{precision}'; expected f32 or f64")
     if _current == (arch, precision):
         return backend()
-    if _current is not None:
-        ti.reset()
-        generation += 1
-    wanted = {"cpu": ti.cpu, "gpu": [ti.cuda, ti.vulkan, ti.metal], "cuda": [ti.cuda],
+    wanted = {"cpu": [ti.cpu], "gpu": [ti.cuda, ti.vulkan, ti.metal], "cuda": [ti.cuda],
               "vulkan": [ti.vulkan], "metal": [ti.metal]}[arch]
-    with contextlib.redirect_stdout(io.StringIO()):  # ti.init prints "[Taichi] Starting on arch=..."
-        ti.init(arch=wanted, default_fp=getattr(ti, precision), default_ip=ti.i32,
-                log_level=ti.WARN, random_seed=0)
-    got = backend()
-    _current = (arch, precision)
-    if arch == "gpu" and got in ("x64", "arm64"):
+    # ti.init resets the running runtime first and then falls back to the CPU for a backend it cannot
+    # start, so a missing backend is found out here, while the previous runtime and its fields still work
+    available = [a for a in wanted if _supported(a)]
+    if not available and arch != "gpu":
+        raise BackendError(_missing(arch))
+    if not available:
         warnings.warn("no GPU backend (CUDA, Vulkan, Metal) is available; running on the CPU",
                       RuntimeWarning, stacklevel=2)
-    elif arch in ("cuda", "vulkan", "metal") and got != arch:
+        available = [ti.cpu]
+    previous = _current
+    if _current is not None:
         ti.reset()
         _current = None
         generation += 1
-        hint = (" Install a Vulkan driver (Debian/Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1)."
-                if arch == "vulkan" else "")
-        raise BackendError(f"the {arch} backend is not available on this machine.{hint}")
+    got = _start(available, precision)
+    _current = (arch, precision)
+    if arch == "gpu" and got in ("x64", "arm64") and available != [ti.cpu]:
+        warnings.warn("no GPU backend (CUDA, Vulkan, Metal) could be started; running on the CPU",
+                      RuntimeWarning, stacklevel=2)
+    elif arch in ("cuda", "vulkan", "metal") and got != arch:
+        # the driver is there but the device would not start: Taichi fell back to the CPU after the reset;
+        # the earlier simulations are gone, but the runtime is put back as it was for new ones
+        ti.reset()
+        _current = None
+        generation += 1
+        if previous is not None:
+            init(*previous)
+        raise BackendError(_missing(arch))
     return got
+
+
+def _supported(arch) -> bool:
+    """Whether Taichi can find ``arch`` on this machine, asked without initialising (or resetting) it."""
+    if arch == ti.cpu:
+        return True
+    with _quiet_stdout():
+        return bool(ti.lang.misc.is_arch_supported(arch))
+
+
+def _start(archs, precision: str) -> str:
+    with _quiet_stdout():  # ti.init prints "[Taichi] Starting on arch=..."
+        ti.init(arch=archs if len(archs) > 1 else archs[0], default_fp=getattr(ti, precision),
+                default_ip=ti.i32, log_level=ti.WARN, random_seed=0)
+    return backend()
+
+
+def _quiet_stdout():
+    return contextlib.redirect_stdout(io.StringIO())
+
+
+def _missing(arch: str) -> str:
+    hint = (" Install a Vulkan driver (Debian/Ubuntu: apt-get install mesa-vulkan-drivers libvulkan1)."
+            if arch == "vulkan" else "")
+    return f"the {arch} backend is not available on this machine.{hint}"
 
 
 def backend() -> str:

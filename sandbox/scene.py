@@ -32,6 +32,7 @@ from pydantic import (
     model_validator,
 )
 
+from .limits import LIMITS, Limits, f32_issues, memory_issues
 from .yamlio import YamlDocument, YamlError, load_yaml
 
 __all__ = [
@@ -556,7 +557,9 @@ def _has(container, key) -> bool:
 
 def _yaml_text(value, limit: int = 60) -> str:
     """``value`` written as in a YAML file (``true``, ``null``, ``[1, 0]``), shortened to ``limit``."""
-    def text(v) -> str:
+    def text(v, depth=0) -> str:
+        if depth > limit // 2:  # a deeper value would not show in the shortened text anyway
+            return "..."
         if v is None:
             return "null"
         if isinstance(v, bool):
@@ -564,9 +567,11 @@ def _yaml_text(value, limit: int = 60) -> str:
         if isinstance(v, float) and not math.isfinite(v):
             return ".nan" if math.isnan(v) else (".inf" if v > 0 else "-.inf")
         if isinstance(v, (list, tuple)):
-            return "[" + ", ".join(text(x) for x in v) + "]"
+            return "[" + ", ".join(text(x, depth + 1) for x in v[:limit]) + ("..." if len(v) > limit else "") + "]"
         if isinstance(v, dict):
-            return "{" + ", ".join(f"{k}: {text(x)}" for k, x in v.items()) + "}"
+            items = list(v.items())
+            return ("{" + ", ".join(f"{k}: {text(x, depth + 1)}" for k, x in items[:limit])
+                    + ("..." if len(items) > limit else "") + "}")
         return repr(v)
     out = text(value)
     return out if len(out) <= limit else out[:limit - 3] + "..."
@@ -805,13 +810,17 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
     return issues
 
 
-def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
+def load_scene(source: Scene | dict | str | Path, overrides=(), *, precision: str | None = None,
+               limits: Limits | None = None) -> Scene:
     """Load and validate a scene.
 
     Args:
         source: a YAML file path, a dict of the same structure, or a ``Scene``.
         overrides: ``"key.path=value"`` texts applied before validation
             (see :mod:`sandbox.overrides`); not with a ``Scene``.
+        precision: ``"f32"`` also checks that every value fits a 32-bit float; the memory the
+            scene needs is estimated for this precision (f32 when not given).
+        limits: file size, nesting, alias and memory bounds (default :data:`sandbox.limits.LIMITS`).
 
     Returns:
         The frozen, validated scene.
@@ -820,14 +829,20 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
         SceneError: listing every problem, each with its key path (and file,
             line and column when read from a file).
     """
+    limits = limits or LIMITS
     if isinstance(source, Scene) and not overrides:
+        if precision is None:
+            return source
+        problems = _limit_issues(source, source.model_dump(), precision, limits)
+        if problems:
+            raise SceneError([SceneIssue(format_path(p), m) for p, m in problems])
         return source
     if isinstance(source, Scene):
         source = source.model_dump(exclude_unset=True)
     doc = None
     if isinstance(source, (str, Path)):
         try:
-            doc = load_yaml(source)
+            doc = load_yaml(source, limits=limits)
         except YamlError as exc:
             raise SceneError([SceneIssue(format_path(exc.path), exc.message, exc.file, exc.line,
                                          exc.column)]) from None
@@ -835,7 +850,7 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
             raise SceneError([SceneIssue("", f"cannot read scene file: {exc.strerror}", str(source))]) from None
         data = doc.data
     else:
-        data = source
+        data = _plain(source, limits.nesting)
     if not isinstance(data, dict):
         pos = doc.position(()) if doc else (None, None)
         found = {list: "a list", str: "text", int: "a number", float: "a number", bool: "true or false"}
@@ -847,7 +862,7 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
     if overrides:
         from .overrides import apply_overrides
 
-        data = apply_overrides(data, overrides)
+        data = apply_overrides(data, overrides, limits=limits)
     try:
         scene = Scene.model_validate(data)
     except ValidationError as exc:
@@ -855,6 +870,8 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
         problems = _partial_semantic_issues(data, exc.errors())
     else:
         issues, problems = [], _semantic_issues(scene)
+        if not problems:
+            problems = _limit_issues(scene, data, precision, limits)
     issues += [SceneIssue(format_path(p), m, doc.file if doc else None,
                           *((doc.position(p) if doc else None) or (None, None))) for p, m in problems]
     if issues:
@@ -865,6 +882,51 @@ def load_scene(source: Scene | dict | str | Path, overrides=()) -> Scene:
     if doc is not None and scene.name is None:
         scene = scene.model_copy(update={"name": Path(doc.file).stem})
     return scene
+
+
+def _limit_issues(scene: Scene, data, precision: str | None, limits: Limits) -> list[tuple[tuple, str]]:
+    """What a valid scene may still not ask of this run: values f32 cannot hold, more memory than there is."""
+    issues = f32_issues(data) if precision == "f32" else []
+    return issues + memory_issues(scene.bodies, precision or "f32", limits)
+
+
+def _plain(data, nesting: int):
+    """A copy of API input with numpy scalars and arrays as Python numbers and lists (``np.int64(4)`` is a
+    whole number) and tuples as lists, checked to nest at most ``nesting`` levels deep (which also stops
+    a cycle)."""
+    import numpy as np
+
+    def convert(value):
+        if isinstance(value, np.ndarray):
+            return value.tolist()
+        if isinstance(value, np.generic):
+            return value.item()
+        return value
+
+    root = [convert(data)]
+    todo = [(root, 0, 0, None)]  # (container, key, depth, trail): convert container[key], queue its items
+    while todo:
+        holder, key, depth, trail = todo.pop()
+        value = holder[key]
+        if not isinstance(value, (dict, list, tuple)):
+            continue
+        if depth >= nesting:
+            path = []
+            while trail is not None:
+                part, trail = trail
+                path.append(part)
+            shown = format_path(path[::-1][:6]) + ("..." if len(path) > 6 else "")
+            raise SceneError([SceneIssue(shown, f"lists and mappings nest more than {nesting} levels deep "
+                                                "(limit nesting)")])
+        if isinstance(value, dict):
+            out = {k: convert(v) for k, v in value.items()}
+            keys = list(out)
+        else:
+            out = [convert(v) for v in value]
+            keys = range(len(out))
+        todo.extend((out, k, depth + 1, (k, trail) if depth else (k, None)) for k in keys)
+        holder[key] = out
+    return root[0]
 
 
 def _relative_to(spec, folder: Path):

@@ -45,3 +45,29 @@ def test_a_missing_named_backend_is_a_clear_error(arch, hint):
     stdout, _ = probe(arch)
     assert f"error the {arch} backend is not available on this machine." in stdout
     assert hint in stdout
+
+
+KEEPS = """
+import sandbox
+from sandbox import runtime
+sim = sandbox.Simulation({"dt": 0.01, "bodies": [{"type": "particles", "particles": [{"position": [0, 0, 0]}]}]})
+sim.step(50)
+generation = runtime.generation
+try:
+    sandbox.init(ARCH)
+except sandbox.BackendError as exc:
+    print("error", exc)
+sim.step(50)
+print("kept", runtime.current(), runtime.generation == generation, round(sim.positions()[0, 1], 3))
+"""
+
+
+@pytest.mark.parametrize("arch", ["cuda", "vulkan"])
+def test_a_failed_backend_init_leaves_the_running_simulations_working(arch):
+    env = {**os.environ, "VK_ICD_FILENAMES": "/nonexistent/icd.json", "CUDA_VISIBLE_DEVICES": ""}
+    out = subprocess.run([sys.executable, "-c", KEEPS.replace("ARCH", repr(arch))], capture_output=True, text=True,
+                         env=env, timeout=300)
+    assert "Traceback" not in out.stderr, out.stderr
+    assert f"error the {arch} backend is not available on this machine." in out.stdout
+    # 100 steps of symplectic Euler free fall, as if nothing had been asked in between
+    assert "kept ('cpu', 'f32') True -4.954" in out.stdout, out.stdout

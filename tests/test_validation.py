@@ -123,7 +123,7 @@ CASES = [
     ("duplicate-key", "dt: 0.001\ndt: 0.002\nbodies: [{type: cloth}]\n", 2, "dt: duplicate key 'dt' (first defined on line 1)"),
     ("tab-indentation", "dt: 0.001\nbodies:\n\t- type: cloth\n", 3, "indent with spaces, YAML does not allow tabs"),
     ("bad-indentation", "dt: 0.001\nbodies:\n  - type: cloth\n     size: [1, 1]\n", 4,
-     "mapping values are not allowed here; check the indentation of this line"),
+     "; check the indentation of this line, or quote a value that contains ': '"),
     ("unclosed-bracket", "dt: 0.001\ngravity: [0, -9.81, 0\nbodies: [{type: cloth}]\n", 3,
      "(while parsing a flow sequence that starts on line 2: is a ']' missing?)"),
     ("unclosed-quote", 'dt: 0.001\nname: "cape\nbodies: [{type: cloth}]\n', 4,
