@@ -103,6 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--no-caption", dest="caption", action="store_false",
                         help="leave out the caption (scene, integrator, dt, time)")
     render.add_argument("--frames", type=Path, metavar="DIR", help="write PNG frames to DIR instead of a video")
+    render.add_argument("--overwrite", action="store_true",
+                        help="with --frames: use DIR even if it is not empty (its old frame_*.png are removed)")
+    render.add_argument("--follow-symlinks", action="store_true",
+                        help="write to the target of an output (or --frames DIR) that is a symbolic link")
     render.set_defaults(func=_render)
 
     validate = sub.add_parser("validate", parents=[overrides], help="check scene files",
@@ -163,10 +167,13 @@ def _render(args) -> int:
 
     scene = _load(args)
     output = args.output or Path(f"{args.scene.stem if args.scene else 'cape'}.mp4")  # the file's name, not the title
-    sim = _simulation(args, scene)
     frames = max(1, round(args.duration * args.fps))
+    # checks the output before anything is built or simulated
     video = ViewerVideo(output, size=args.size, fps=args.fps, total_frames=frames, caption=args.caption,
-                        quiet=args.quiet, frames_dir=args.frames)
+                        quiet=args.quiet, frames_dir=args.frames, follow_symlinks=args.follow_symlinks,
+                        overwrite=args.overwrite)
+    args.kept = video.kept  # what an unfinished render leaves behind, for main's message
+    sim = _simulation(args, scene)
     Runner(sim, video, fps=args.fps, frames=frames).run()
     w, h = video.size
     where = f"{video.frames_written} PNG frames to {args.frames}" if args.frames else f"{output}"
@@ -258,14 +265,15 @@ def main(argv=None) -> int:
         _error(str(exc))
         return EXIT_USAGE
     except Diverged as exc:
-        partial = "the PNG frames written so far are kept" if getattr(args, "frames", None) else "no video was written"
+        partial = args.kept() if hasattr(args, "kept") else "no video was written"
         _error(f"{exc}. The render stopped; {partial}.")
         return EXIT_DIVERGED
     except (OutputError, BackendError) as exc:
         _error(str(exc))
         return EXIT_OUTPUT
     except KeyboardInterrupt:
-        _error("interrupted" + ("; no video was written" if args.command == "render" else ""))
+        kept = args.kept() if hasattr(args, "kept") else "no video was written"
+        _error("interrupted" + (f"; {kept}" if args.command == "render" else ""))
         return EXIT_INTERRUPTED
     finally:
         signal.signal(signal.SIGTERM, previous)

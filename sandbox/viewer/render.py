@@ -1,10 +1,13 @@
 """Drawing a simulation into a GGUI scene; shared by the window and the video backend.
 
-Everything drawn is read from the simulation's Taichi fields by kernels (a
-float32 copy of the positions, normals from the cloth grid, the pinned
-particles gathered into a short list), so a frame copies nothing to numpy.
+Everything drawn is read from the simulation's Taichi fields by one kernel a
+frame (a float32 copy of the positions, normals from the cloth grid, the
+corners of the cloth and obstacle triangles, the pinned particles gathered
+into a short list), so a frame copies nothing to numpy.
 """
 
+import time
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,7 +15,7 @@ import taichi as ti
 
 from ..build import STRUCTURAL
 
-__all__ = ["DrawOptions", "SceneRenderer", "scene_bounds"]
+__all__ = ["DrawOptions", "SceneRenderer", "StageClock", "scene_bounds", "image_into"]
 
 BACKGROUND = (0.11, 0.12, 0.15)
 CLOTH_COLOURS = [((0.78, 0.16, 0.16), (0.93, 0.88, 0.80)),   # cape red and cream
@@ -38,6 +41,34 @@ class DrawOptions:
     pins: bool = True
 
 
+class StageClock:
+    """Wall-clock time of each stage of the last frames, for benchmarks: ``start()``, then ``lap(stage)``.
+
+    A lap costs about a microsecond; each stage keeps its last ``keep`` times [s].
+    """
+
+    def __init__(self, keep: int = 600):
+        self.keep = keep
+        self.times: dict[str, deque] = {}
+        self._last = time.perf_counter()
+
+    def start(self) -> None:
+        self._last = time.perf_counter()
+
+    def lap(self, stage: str) -> None:
+        """Book the time since the last ``start`` or ``lap`` to ``stage``."""
+        now = time.perf_counter()
+        self.times.setdefault(stage, deque(maxlen=self.keep)).append(now - self._last)
+        self._last = now
+
+    def medians(self) -> dict[str, float]:
+        """The median time of each stage [s], in the order the stages first ran."""
+        return {stage: float(np.median(times)) for stage, times in self.times.items() if times}
+
+    def clear(self) -> None:
+        self.times.clear()
+
+
 def scene_bounds(simulation) -> tuple[np.ndarray, np.ndarray]:
     """Axis-aligned bounds of the scene's initial particles [m], stretched downwards for what falls."""
     positions = simulation.system.arrays.positions
@@ -51,7 +82,13 @@ def scene_bounds(simulation) -> tuple[np.ndarray, np.ndarray]:
 
 @ti.data_oriented
 class SceneRenderer:
-    """Fields and kernels that turn a simulation's state into GGUI draw calls.
+    """Fields and a kernel that turn a simulation's state into GGUI draw calls.
+
+    Everything solid is one triangle soup with its own three corners per
+    triangle: the obstacles first (body-frame corners, posed each frame), then
+    the cloths (so a checker square ends sharply at a grid line instead of
+    blending across the neighbouring cells). GGUI copies a field into a vertex
+    buffer with one kernel per draw call, so one soup is one copy and one draw.
 
     Args:
         simulation: the :class:`~sandbox.Simulation` to draw.
@@ -60,7 +97,9 @@ class SceneRenderer:
     def __init__(self, simulation):
         self.simulation = simulation
         system = simulation.system
-        n = system.n
+        n = self.n = system.n
+        #: compile-time flag of the kernel's loops: serial for small systems on the CPU
+        self.serial = bool(getattr(system, "serial", False))
         self.pos = ti.Vector.field(3, ti.f32, n)
         self.normal = ti.Vector.field(3, ti.f32, n)
         self.colour = ti.Vector.field(3, ti.f32, n)
@@ -68,34 +107,66 @@ class SceneRenderer:
         self.marker = ti.Vector.field(3, ti.f32, 1)
         self.cloths = [b for b in system.bodies if b.type == "cloth"]
         self.loose = [b for b in system.bodies if b.type != "cloth"]
+        #: (first particle, nx, ny) of every cloth: the normals' stencil, unrolled at compile time
+        self.grids = tuple((int(b.first_particle), int(b.grid[0]), int(b.grid[1])) for b in self.cloths)
         triangles = [b.triangles for b in self.cloths]
         self.n_triangles = sum(len(t) for t in triangles)
-        # the mesh has its own three corners per triangle, so a checker square ends
-        # sharply at a grid line instead of blending across the neighbouring cells
-        corners = max(3 * self.n_triangles, 3)
-        self.triangles = ti.field(ti.i32, corners)
-        self.mesh_pos = ti.Vector.field(3, ti.f32, corners)
-        self.mesh_normal = ti.Vector.field(3, ti.f32, corners)
-        self.mesh_checker = ti.Vector.field(3, ti.f32, corners)
-        self.mesh_plain = ti.Vector.field(3, ti.f32, corners)
-        if self.n_triangles:
-            self.triangles.from_numpy(np.concatenate(triangles).reshape(-1).astype(np.int32))
+        #: the cloths' triangles as particle indices (host copy: GGUI takes numpy indices without a copy)
+        self.triangle_indices = (np.concatenate(triangles).reshape(-1).astype(np.int32) if self.n_triangles
+                                 else np.zeros(3, np.int32))
+        self.triangles = ti.field(ti.i32, len(self.triangle_indices))
+        self.triangles.from_numpy(self.triangle_indices)
         self.n_springs = system.n_springs
-        self.springs = ti.field(ti.i32, max(2 * self.n_springs, 2))
-        if self.n_springs:
-            self.springs.from_numpy(system.arrays.springs.reshape(-1).astype(np.int32))
-        self._upload_colours()
+        self.spring_indices = (system.arrays.springs.reshape(-1).astype(np.int32) if self.n_springs
+                               else np.zeros(2, np.int32))
         structural = system.arrays.rest_lengths[system.arrays.family == STRUCTURAL]
         spacing = float(np.median(structural)) if len(structural) else 0.0
         lo, hi = scene_bounds(simulation)
         size = float(np.linalg.norm(hi - lo)) or 1.0
         self.radius = spacing * 0.22 if spacing > 0 else size * 0.01
         self.n_pinned = 0
-        self._build_obstacles(size)
+        self._build_mesh(size)
 
-    def _upload_colours(self):
-        n = self.simulation.system.n
-        self.colour.from_numpy(np.tile(np.float32(PARTICLE_COLOUR), (n, 1)))
+    def _build_mesh(self, extent: float):
+        from .shapes import obstacle_mesh
+
+        points, normals, colours, owner = [], [], [], []
+        self.obstacles = getattr(self.simulation, "obstacles", None) or []
+        for k, obstacle in enumerate(self.obstacles):
+            p, nrm, tris = obstacle_mesh(obstacle, extent)
+            corners = tris.reshape(-1)
+            points.append(p[corners])
+            normals.append(nrm[corners])
+            colour = GROUND_COLOUR if obstacle.type == "plane" else OBSTACLE_COLOUR
+            colours.append(np.tile(np.float32(colour), (len(corners), 1)))
+            owner.append(np.full(len(corners), k, np.int32))
+        #: corners of the obstacles at the start of the soup; the cloths' corners follow
+        self.n_obstacle_corners = sum(len(o) for o in owner)
+        self.n_corners = self.n_obstacle_corners + 3 * self.n_triangles
+        m, c = max(self.n_obstacle_corners, 1), max(self.n_corners, 1)
+        self.obstacle_body = ti.Vector.field(3, ti.f32, m)
+        self.obstacle_body_normal = ti.Vector.field(3, ti.f32, m)
+        self.obstacle_of = ti.field(ti.i32, m)
+        self.mesh_pos = ti.Vector.field(3, ti.f32, c)
+        self.mesh_normal = ti.Vector.field(3, ti.f32, c)
+        self.mesh_checker = ti.Vector.field(3, ti.f32, c)
+        self.mesh_plain = ti.Vector.field(3, ti.f32, c)
+        if self.n_obstacle_corners:
+            self.obstacle_body.from_numpy(np.concatenate(points).astype(np.float32))
+            self.obstacle_body_normal.from_numpy(np.concatenate(normals).astype(np.float32))
+            self.obstacle_of.from_numpy(np.concatenate(owner))
+        checker, plain = self._cloth_colours()
+        if self.n_corners:
+            self.mesh_checker.from_numpy(np.concatenate(colours + checker).astype(np.float32))
+            self.mesh_plain.from_numpy(np.concatenate(colours + plain).astype(np.float32))
+        self.colour.from_numpy(np.tile(np.float32(PARTICLE_COLOUR), (self.simulation.system.n, 1)))
+        #: rows of ``[R (row-major), centre]`` per obstacle [m], the kernel's pose input
+        self.poses = np.zeros((max(len(self.obstacles), 1), 12), np.float32)
+        self._moving = [k for k, o in enumerate(self.obstacles) if o.moving]
+        for k, obstacle in enumerate(self.obstacles):
+            self._set_pose(k, 0.0)
+
+    def _cloth_colours(self):
         checker, plain = [], []
         for k, body in enumerate(self.cloths):
             nx, ny = body.grid
@@ -107,84 +178,64 @@ class SceneRenderer:
             face = np.where(odd[:, None], light, dark)
             checker.append(np.repeat(face, 3, axis=0))
             plain.append(np.tile(np.float32(dark), (3 * len(odd), 1)))
-        if checker:
-            self.mesh_checker.from_numpy(np.concatenate(checker).astype(np.float32))
-            self.mesh_plain.from_numpy(np.concatenate(plain).astype(np.float32))
+        return checker, plain
 
-    def _build_obstacles(self, extent: float):
-        from .shapes import obstacle_mesh
+    def _set_pose(self, k: int, t: float) -> None:
+        pose = self.obstacles[k].state_at(t)
+        self.poses[k, :9] = pose.rotation.reshape(-1)
+        self.poses[k, 9:] = pose.center
 
-        self.obstacles = []  # (obstacle, body points, body normals, world points, world normals, indices)
-        for obstacle in getattr(self.simulation, "obstacles", None) or []:
-            points, normals, tris = obstacle_mesh(obstacle, extent)
-            fields = [ti.Vector.field(3, ti.f32, len(points)) for _ in range(4)]
-            fields[0].from_numpy(points.astype(np.float32))
-            fields[1].from_numpy(normals.astype(np.float32))
-            indices = ti.field(ti.i32, tris.size)
-            indices.from_numpy(tris.reshape(-1).astype(np.int32))
-            self.obstacles.append((obstacle, *fields, indices))
-            self._pose(obstacle, *fields, 0.0)
-
-    def _pose(self, obstacle, body, body_n, world, world_n, t: float):
-        pose = obstacle.state_at(t)
-        self._transform(body, body_n, world, world_n, ti.Matrix(pose.rotation.astype(np.float32)),
-                        ti.Vector(pose.center.astype(np.float32)))
+    # -- the per-frame kernel -----------------------------------------------------------
 
     @ti.kernel
-    def _transform(self, body: ti.template(), body_n: ti.template(), world: ti.template(),
-                   world_n: ti.template(), rotation: ti.types.matrix(3, 3, ti.f32),
-                   centre: ti.types.vector(3, ti.f32)):
-        # x_world = centre + R q_body
-        for k in body:
-            world[k] = centre + rotation @ body[k]
-            world_n[k] = rotation @ body_n[k]
-
-    # -- per-frame kernels --------------------------------------------------------------
-
-    @ti.kernel
-    def _copy_positions(self, x: ti.template()):
-        for p in x:
+    def _update(self, x: ti.template(), inv_mass: ti.template(),
+                poses: ti.types.ndarray(dtype=ti.f32, ndim=2)) -> ti.i32:
+        # one launch a frame; each top-level loop sees the previous one's writes
+        ti.loop_config(serialize=self.serial)
+        for p in range(self.n):  # a range-for: loop_config has no effect on a struct-for
             self.pos[p] = ti.cast(x[p], ti.f32)
-
-    @ti.kernel
-    def _grid_normals(self, first: ti.i32, nx: ti.i32, ny: ti.i32):
-        # central differences on the grid: n = (x_right - x_left) x (x_up - x_down)
-        for k in range(nx * ny):
-            i, j = k % nx, k // nx
-            left = first + j * nx + ti.max(i - 1, 0)
-            right = first + j * nx + ti.min(i + 1, nx - 1)
-            up = first + ti.max(j - 1, 0) * nx + i
-            down = first + ti.min(j + 1, ny - 1) * nx + i
-            n = (self.pos[right] - self.pos[left]).cross(self.pos[up] - self.pos[down])
-            length = n.norm()
-            self.normal[first + k] = n / length if length > 1e-12 else ti.Vector([0.0, 0.0, 1.0])
-
-    @ti.kernel
-    def _mesh_corners(self):
-        for k in self.triangles:
-            self.mesh_pos[k] = self.pos[self.triangles[k]]
-            self.mesh_normal[k] = self.normal[self.triangles[k]]
-
-    @ti.kernel
-    def _gather_pinned(self, inv_mass: ti.template()) -> ti.i32:
+        for g in ti.static(range(len(self.grids))):
+            first, nx, ny = ti.static(self.grids[g])
+            ti.loop_config(serialize=self.serial)
+            for k in range(nx * ny):
+                # central differences on the grid: n = (x_right - x_left) x (x_up - x_down)
+                i, j = k % nx, k // nx
+                left = first + j * nx + ti.max(i - 1, 0)
+                right = first + j * nx + ti.min(i + 1, nx - 1)
+                up = first + ti.max(j - 1, 0) * nx + i
+                down = first + ti.min(j + 1, ny - 1) * nx + i
+                n = (self.pos[right] - self.pos[left]).cross(self.pos[up] - self.pos[down])
+                length = n.norm()
+                self.normal[first + k] = n / length if length > 1e-12 else ti.Vector([0.0, 0.0, 1.0])
+        if ti.static(self.n_obstacle_corners > 0):
+            ti.loop_config(serialize=self.serial)
+            for k in range(self.n_obstacle_corners):
+                # x_world = centre + R q_body
+                o = self.obstacle_of[k]
+                rotation = ti.Matrix([[poses[o, 3 * r + c] for c in ti.static(range(3))]
+                                      for r in ti.static(range(3))])
+                centre = ti.Vector([poses[o, 9], poses[o, 10], poses[o, 11]])
+                self.mesh_pos[k] = centre + rotation @ self.obstacle_body[k]
+                self.mesh_normal[k] = rotation @ self.obstacle_body_normal[k]
+        if ti.static(self.n_triangles > 0):
+            ti.loop_config(serialize=self.serial)
+            for k in range(3 * self.n_triangles):
+                corner = self.triangles[k]
+                self.mesh_pos[self.n_obstacle_corners + k] = self.pos[corner]
+                self.mesh_normal[self.n_obstacle_corners + k] = self.normal[corner]
         count = 0
-        for p in inv_mass:
+        ti.loop_config(serialize=self.serial)
+        for p in range(self.n):
             if inv_mass[p] == 0:
                 self.pinned[ti.atomic_add(count, 1)] = self.pos[p]
         return count
 
     def update(self) -> None:
-        """Read the simulation's current state into the draw fields."""
+        """Read the simulation's current state into the draw fields (one kernel launch)."""
         system = self.simulation.system
-        self._copy_positions(system.x)
-        for body in self.cloths:
-            self._grid_normals(body.first_particle, *body.grid)
-        if self.n_triangles:
-            self._mesh_corners()
-        self.n_pinned = int(self._gather_pinned(system.inv_mass))
-        for obstacle, *fields in self.obstacles:
-            if obstacle.moving:
-                self._pose(obstacle, *fields[:4], system.time)
+        for k in self._moving:
+            self._set_pose(k, system.time)
+        self.n_pinned = int(self._update(system.x, system.inv_mass, self.poses))
 
     # -- drawing ------------------------------------------------------------------------
 
@@ -201,23 +252,21 @@ class SceneRenderer:
         scene.point_light(pos=tuple(float(c) for c in eye), color=(0.85, 0.85, 0.85))
         scene.point_light(pos=(float(eye[0]) + 5.0, float(eye[1]) + 10.0, float(eye[2]) - 3.0),
                           color=(0.35, 0.35, 0.35))
-        for obstacle, _, _, world, world_n, indices in self.obstacles:
-            colour = GROUND_COLOUR if obstacle.type == "plane" else OBSTACLE_COLOUR
-            scene.mesh(world, indices=indices, normals=world_n, color=colour, two_sided=True)
-        if self.n_triangles and (options.mesh or options.wireframe):
-            if options.mesh:
-                scene.mesh(self.mesh_pos, normals=self.mesh_normal,
-                           per_vertex_color=self.mesh_checker if options.checker else self.mesh_plain,
-                           two_sided=True)
-            if options.wireframe:
-                scene.mesh(self.pos, indices=self.triangles, color=(0.08, 0.08, 0.08), show_wireframe=True)
+        # one draw call for the solid soup: the obstacles, then the cloths when shown
+        cloth = self.n_triangles and options.mesh
+        count = self.n_obstacle_corners + (3 * self.n_triangles if cloth else 0)
+        if count:
+            scene.mesh(self.mesh_pos, normals=self.mesh_normal, vertex_count=count, two_sided=True,
+                       per_vertex_color=self.mesh_checker if options.checker else self.mesh_plain)
+        if self.n_triangles and options.wireframe:
+            scene.mesh(self.pos, indices=self.triangle_indices, color=(0.08, 0.08, 0.08), show_wireframe=True)
         if self.n_springs:
             if options.springs:
-                scene.lines(self.pos, width=1.0, indices=self.springs, color=SPRING_COLOUR)
+                scene.lines(self.pos, width=1.0, indices=self.spring_indices, color=SPRING_COLOUR)
             else:
                 for body in self.loose:  # free-form bodies always show their springs
                     if body.spring_count:
-                        scene.lines(self.pos, width=1.0, indices=self.springs, color=SPRING_COLOUR,
+                        scene.lines(self.pos, width=1.0, indices=self.spring_indices, color=SPRING_COLOUR,
                                     index_offset=2 * body.first_spring, index_count=2 * body.spring_count)
         if options.particles:
             scene.particles(self.pos, radius=self.radius, per_vertex_color=self.colour)
@@ -230,3 +279,23 @@ class SceneRenderer:
         if marker is not None:
             self.marker[0] = ti.Vector([float(c) for c in marker])
             scene.particles(self.marker, radius=self.radius * 2.0, color=MARKER_COLOUR)
+
+
+@ti.kernel
+def _rgb8(src: ti.types.ndarray(dtype=ti.f32, ndim=3), dst: ti.types.ndarray(dtype=ti.u8, ndim=3)):
+    # dst[row, col] = 255 clamp(src[col, h - 1 - row]) + 1/2, rounded down, in 16 x 16 tiles:
+    # the source is column-major and bottom-up, so a plain loop strides through one side
+    h, w = dst.shape[0], dst.shape[1]
+    for tile_row, tile_col in ti.ndrange((h + 15) // 16, (w + 15) // 16):
+        for a, b in ti.ndrange(16, 16):
+            col, row = tile_col * 16 + a, tile_row * 16 + b
+            if row < h and col < w:
+                for c in ti.static(range(3)):
+                    value = ti.min(ti.max(src[col, h - 1 - row, c], 0.0), 1.0) * 255.0 + 0.5
+                    dst[row, col, c] = ti.cast(value, ti.u8)
+
+
+def image_into(buffer: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """:func:`~sandbox.viewer.video.image_from_buffer` written into ``out`` (``height x width x 3`` uint8) by one kernel."""
+    _rgb8(buffer, out)
+    return out

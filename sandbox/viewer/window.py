@@ -6,6 +6,7 @@ import json
 import math
 import os
 import signal
+import sys
 import time
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import taichi as ti
 
 from ..runtime import BackendError
 from .camera import OrbitCamera
-from .render import BACKGROUND, DrawOptions, SceneRenderer, scene_bounds
+from .render import BACKGROUND, DrawOptions, SceneRenderer, StageClock, scene_bounds
 from .video import _window, image_from_buffer
 
 __all__ = ["ViewerWindow", "DisplayError", "CONTROLS"]
@@ -81,6 +82,8 @@ class ViewerWindow:
         self._message = ""
         self._frame_clock: list[float] = []
         self._stats = {"energy": None, "residual": None}
+        #: time of each stage of a frame (input, update, draw, panel, show) [s]
+        self.clock = StageClock()
 
     # -- backend protocol ---------------------------------------------------------
 
@@ -89,6 +92,7 @@ class ViewerWindow:
         sim = runner.simulation
         self.runner = runner
         runner.paused = self.start_paused
+        print("compiling kernels…", file=sys.stderr, flush=True)
         self.window = _window(f"cloth-sandbox: {sim.scene.name or 'scene'}", self.size, show=True, fps=self.fps)
         self.canvas = self.window.get_canvas()
         self.scene = self.window.get_scene()
@@ -106,12 +110,16 @@ class ViewerWindow:
         return self.window.running and not self._quit
 
     def show(self, runner) -> None:
+        clock = self.clock
+        clock.start()
         self._handle_events(runner)
         self._handle_mouse(runner)
         self._handle_held_keys()
+        clock.lap("input")
         self.camera.apply(self.ti_camera)
         self.scene.set_camera(self.ti_camera)
         self.renderer.update()
+        clock.lap("update")
         marker = None
         if runner.interaction.grabbed is not None:
             marker = runner.interaction.target
@@ -120,8 +128,10 @@ class ViewerWindow:
         self.renderer.draw(self.scene, self.options, self.camera.eye(), marker)
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
+        clock.lap("draw")
         if self.show_panel:
             self._panel(runner)
+        clock.lap("panel")
         if self.quit_after is not None and runner.simulation.time >= self.quit_after:
             self._quit = True
         if self._quit and self.screenshot is not None:
@@ -129,7 +139,9 @@ class ViewerWindow:
         if self._dump_requested:
             self._dump_requested = False
             self.write_state(runner)
-        self.window.show()
+        clock.start()  # a dump or a screenshot is not part of a frame
+        self.window.show()  # GGUI renders and presents here
+        clock.lap("render + present")
         self._frame_clock.append(time.perf_counter())
         del self._frame_clock[:-30]
 
