@@ -55,6 +55,11 @@ class Collision(Constraint, ForceTerm):
         obs, fp = self.obstacles, system.dtype
         m = max(len(obs), 1)
         self.count = len(obs)
+        self.kinds = [o.kind for o in obs]
+        self.axes = [[float(c) for c in o.axis] for o in obs]
+        self.halves = [[float(c) for c in o.half] for o in obs]
+        self.radii = [float(o.radius) for o in obs]
+        self.projecting = [bool(o.spec.projection) for o in obs]
         self.kind = ti.field(ti.i32, m)
         self.projects = ti.field(ti.i32, m)
         # the pose at t = 0 and, for moving obstacles, their slot in system.kinematics
@@ -91,20 +96,26 @@ class Collision(Constraint, ForceTerm):
     # -- geometry -------------------------------------------------------------
 
     @ti.func
-    def _distance(self, o, q):
-        """Signed distance and outward normal in the body frame, packed as (n_x, n_y, n_z, d)."""
-        kind, axis, half, radius = self.kind[o], self.axis[o], self.half[o], self.radius[o]
+    def _distance(self, o: ti.template(), q):
+        """Signed distance and outward normal in the body frame, packed as (n_x, n_y, n_z, d).
+
+        ``o`` is a compile-time index: each obstacle's kernel code is its own shape's alone.
+        """
+        # the shape is fixed for the run: its numbers are compile-time constants
+        kind, radius = ti.static(self.kinds[o], self.radii[o])
+        axis = ti.Vector(ti.static(self.axes[o]), dt=self.system.dtype)
+        half = ti.Vector(ti.static(self.halves[o]), dt=self.system.dtype)
         n = ti.Vector([0.0, 1.0, 0.0], dt=self.system.dtype)
         d = ti.cast(0.0, self.system.dtype)
-        if kind == SPHERE:
+        if ti.static(kind == SPHERE):
             length = q.norm()
             d = length - radius
             if length > 1e-12:
                 n = q / length
-        elif kind == PLANE:
+        elif ti.static(kind == PLANE):
             n = axis
             d = q.dot(axis)
-        elif kind == BOX:
+        elif ti.static(kind == BOX):
             e = ti.abs(q) - half
             outside = ti.max(e, 0.0)
             length = outside.norm()
@@ -119,7 +130,7 @@ class Collision(Constraint, ForceTerm):
                 d = e[c]
                 n = ti.Vector.zero(self.system.dtype, 3)
                 n[c] = 1.0 if q[c] >= 0 else -1.0
-        elif kind == CAPSULE:
+        elif ti.static(kind == CAPSULE):
             s = ti.math.clamp(q.dot(axis), -half[0], half[0])
             r = q - s * axis
             length = r.norm()
@@ -133,7 +144,7 @@ class Collision(Constraint, ForceTerm):
     @ti.func
     def acceleration(self, x, v, p, t):
         acc = ti.Vector.zero(self.system.dtype, 3)
-        for o in range(ti.static(self.count)):
+        for o in ti.static(range(self.count)):
             q = self.rot[o].transpose() @ (x[p] - self.center[o])
             nd = self._distance(o, q)
             depth = self.margin[o] - nd[3]
@@ -171,17 +182,19 @@ class Collision(Constraint, ForceTerm):
 
     @ti.func
     def relax(self, dt):
-        x = ti.static(self.system.x)
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(self.system.n):
-            if self.system.inv_mass[p] > 0:
-                for o in range(ti.static(self.count)):
-                    if self.projects[o]:
-                        q = self.rot[o].transpose() @ (x[p] - self.center[o])
+        x, w = ti.static(self.system.x, self.system.inv_mass)
+        for o in ti.static(range(self.count)):
+            if ti.static(self.projecting[o]):
+                # the obstacle's pose in registers for the particle loop
+                rot, centre, margin = self.rot[o], self.center[o], self.margin[o]
+                ti.loop_config(serialize=self.system.serial)
+                for p in range(self.system.n):
+                    if w[p] > 0:
+                        q = rot.transpose() @ (x[p] - centre)
                         nd = self._distance(o, q)
-                        depth = self.margin[o] - nd[3]
+                        depth = margin - nd[3]
                         if depth > 0:  # out along the normal, onto the margin
-                            x[p] += self.rot[o] @ (depth * ti.Vector([nd[0], nd[1], nd[2]]))
+                            x[p] += rot @ (depth * ti.Vector([nd[0], nd[1], nd[2]]))
                             self.push[p] += depth
                             self.contact[p] = o
 
@@ -190,23 +203,24 @@ class Collision(Constraint, ForceTerm):
         x = ti.static(self.system.x)
         ti.loop_config(serialize=self.system.serial)
         for p in range(self.system.n):
-            o = self.contact[p]
-            if o >= 0 and self.friction[o] > 0:
-                q = self.rot[o].transpose() @ (x[p] - self.center[o])
-                nd = self._distance(o, q)
-                n = ti.Vector([nd[0], nd[1], nd[2]])
-                # displacement over the step relative to the surface, in the body frame
-                step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
-                tangential = step - step.dot(n) * n
-                length = tangential.norm()
-                cone = self.friction[o] * self.push[p]
-                if length > 0:
-                    q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
+            touched = self.contact[p]
+            for o in ti.static(range(self.count)):
+                if touched == o and self.friction[o] > 0:
+                    q = self.rot[o].transpose() @ (x[p] - self.center[o])
                     nd = self._distance(o, q)
-                    depth = self.margin[o] - nd[3]
-                    if depth > 0:
-                        q += depth * ti.Vector([nd[0], nd[1], nd[2]])
-                    x[p] = self.center[o] + self.rot[o] @ q
+                    n = ti.Vector([nd[0], nd[1], nd[2]])
+                    # displacement over the step relative to the surface, in the body frame
+                    step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
+                    tangential = step - step.dot(n) * n
+                    length = tangential.norm()
+                    cone = self.friction[o] * self.push[p]
+                    if length > 0:
+                        q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
+                        nd = self._distance(o, q)
+                        depth = self.margin[o] - nd[3]
+                        if depth > 0:
+                            q += depth * ti.Vector([nd[0], nd[1], nd[2]])
+                        x[p] = self.center[o] + self.rot[o] @ q
 
     @ti.func
     def worst(self):
@@ -215,8 +229,8 @@ class Collision(Constraint, ForceTerm):
         x = ti.static(self.system.x)
         for p in range(self.system.n):
             if self.system.inv_mass[p] > 0:
-                for o in range(ti.static(self.count)):
-                    if self.projects[o]:
+                for o in ti.static(range(self.count)):
+                    if ti.static(self.projecting[o]):
                         q = self.rot[o].transpose() @ (x[p] - self.center[o])
                         ti.atomic_max(worst, self.margin[o] - self._distance(o, q)[3])
         return worst

@@ -1,8 +1,11 @@
 """The ``cloth-sandbox`` command line: view, render, validate, schema, plugins.
 
-Exit codes: 0 success, 2 a bad scene or usage, 3 the simulation diverged,
-4 an output, encoder or display failure, 130 interrupted. User errors print
-a message, never a traceback.
+Exit codes (also in the README): 0 success, 1 an internal error (a bug),
+2 a bad scene or usage (a limit exceeded included), 3 the simulation
+diverged, 4 an output, encoder, display or backend failure, 5 a plugin
+failed (raised while loading or running), 130 interrupted (SIGINT), 143
+terminated (SIGTERM), 129 hung up (SIGHUP). A signal ends the run with the
+same clean-up. No input and no signal gives a traceback unless ``--debug``.
 """
 
 import argparse
@@ -10,13 +13,17 @@ import math
 import os
 import signal
 import sys
+import traceback
 import warnings
 from pathlib import Path
 
-__all__ = ["main", "build_parser", "default_scene", "EXIT_OK", "EXIT_USAGE", "EXIT_DIVERGED", "EXIT_OUTPUT",
-           "EXIT_INTERRUPTED"]
+__all__ = ["main", "build_parser", "default_scene", "EXIT_OK", "EXIT_INTERNAL", "EXIT_USAGE", "EXIT_DIVERGED",
+           "EXIT_OUTPUT", "EXIT_PLUGIN", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_HANGUP"]
 
-EXIT_OK, EXIT_USAGE, EXIT_DIVERGED, EXIT_OUTPUT, EXIT_INTERRUPTED = 0, 2, 3, 4, 130
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_DIVERGED, EXIT_OUTPUT, EXIT_PLUGIN = 0, 1, 2, 3, 4, 5
+EXIT_INTERRUPTED, EXIT_TERMINATED, EXIT_HANGUP = 128 + signal.SIGINT, 128 + signal.SIGTERM, 128 + signal.SIGHUP
+EXIT_CODES = ("0 ok, 1 internal error, 2 bad scene or usage, 3 the simulation diverged, 4 output/encoder/"
+              "display/backend failure, 5 a plugin failed, 130 interrupted, 143 terminated, 129 hung up")
 
 
 def default_scene() -> Path:
@@ -35,7 +42,7 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive(kind):
+def _positive(kind, most: float = math.inf):
     def parse(text: str):
         try:
             value = kind(text)
@@ -43,8 +50,20 @@ def _positive(kind):
             raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
         if not (value > 0 and math.isfinite(value)):
             raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'")
+        if value > most:
+            raise argparse.ArgumentTypeError(f"expected at most {most:g}, got '{text}'")
         return value
     return parse
+
+
+def _limit(text: str) -> str:
+    from .limits import LIMITS
+
+    try:
+        LIMITS.with_text(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,15 +73,22 @@ def build_parser() -> argparse.ArgumentParser:
         prog="cloth-sandbox",
         description="A Taichi mass-spring cloth sandbox with plugin integrators. One scene file drives "
                     "the interactive viewer and the headless video export.",
-        epilog="Exit codes: 0 ok, 2 bad scene or usage, 3 the simulation diverged, 4 output/encoder/display "
-               "failure, 130 interrupted.")
+        epilog=f"Exit codes: {EXIT_CODES}.")
     parser.add_argument("--version", action="version", version="cloth-sandbox 0.1.0")
+    parser.add_argument("--debug", action="store_true", help="print the traceback of any error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
 
-    overrides = argparse.ArgumentParser(add_help=False)
+    debugging = argparse.ArgumentParser(add_help=False)  # --debug after the command as well
+    debugging.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                           help="print the traceback of any error")
+    overrides = argparse.ArgumentParser(add_help=False, parents=[debugging])
     overrides.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                            help="override a scene value before validation, e.g. --set dt=0.0005 or "
                                 "--set bodies.0.springs.structural.ks=800 (repeatable; values are YAML)")
+    overrides.add_argument("--limit", dest="limits", action="append", default=[], type=_limit,
+                           metavar="NAME=VALUE",
+                           help="raise a resource limit: scene_bytes (16M), nesting (64), alias_values "
+                                "(100000), memory (default: what is available), substeps_per_frame (10000)")
     running = argparse.ArgumentParser(add_help=False)
     running.add_argument("scene", nargs="?", type=Path,
                          help="scene file (YAML); default: the built-in cape scene")
@@ -79,7 +105,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "Left drag grabs the cloth, right drag orbits, space pauses, r resets, "
                                       "i switches the integrator, p pins; the panel lists every control.")
     view.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH", help="window size (1280x720)")
-    view.add_argument("--fps", type=_positive(float), default=60.0, help="display frames per second (60)")
+    view.add_argument("--fps", type=_positive(float, most=1000), default=60.0,
+                      help="display frames per second (60)")
     view.add_argument("--paused", action="store_true", help="start paused")
     view.add_argument("--state-dump", type=Path, metavar="FILE",
                       help="write the viewer's state as JSON here on exit and on SIGUSR1 (for scripts/tests)")
@@ -96,7 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="output file (default: the scene file's name with .mp4, in the current folder)")
     render.add_argument("--duration", type=_positive(float), default=6.0, metavar="S",
                         help="simulated seconds to render (6)")
-    render.add_argument("--fps", type=_positive(float), default=30.0, metavar="N", help="frames per second (30)")
+    render.add_argument("--fps", type=_positive(float, most=1000), default=30.0, metavar="N",
+                        help="frames per second (30)")
     render.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH",
                         help="video size, rounded down to even numbers (1280x720)")
     render.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -115,12 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
     validate.add_argument("scenes", nargs="+", type=Path, metavar="SCENE")
     validate.set_defaults(func=_validate)
 
-    schema = sub.add_parser("schema", help="print the scene file JSON Schema",
+    schema = sub.add_parser("schema", parents=[debugging], help="print the scene file JSON Schema",
                             description="Print the JSON Schema (draft 2020-12) of scene files, for editor "
                                         "completion and checks; docs/scenes.md is the same schema as a table.")
     schema.set_defaults(func=_schema)
 
-    plugins = sub.add_parser("plugins", help="list integrators and constraints",
+    plugins = sub.add_parser("plugins", parents=[debugging], help="list integrators and constraints",
                              description="List the available integrators and constraints, with a one-line "
                                          "description and where each comes from.")
     plugins.set_defaults(func=_plugins)
@@ -130,11 +158,49 @@ def build_parser() -> argparse.ArgumentParser:
 # --------------------------------------------------------------------------- commands
 
 
+def _limits(args):
+    from .limits import LIMITS
+
+    limits = LIMITS
+    for text in getattr(args, "limits", []):
+        limits = limits.with_text(text)
+    return limits
+
+
 def _load(args):
     from .scene import load_scene
 
     overrides = list(args.overrides) + ([f"dt={args.dt!r}"] if args.dt is not None else [])
-    return load_scene(args.scene or default_scene(), overrides)
+    return load_scene(args.scene or default_scene(), overrides, precision=args.precision, limits=_limits(args))
+
+
+def _on_frames(args, scene):
+    """The scene with a dt that puts frames at exactly k / fps, within the substeps limit.
+
+    A dt that does not divide the frame would play the video (or the viewer) faster or slower than
+    real time, so the step is the nearest not larger than the scene's that does (a frame of several
+    steps, or a step of several frames), and the change is said.
+    """
+    from .runner import frame_dt, substeps_per_frame
+    from .scene import SceneError, SceneIssue
+
+    fps, limits = args.fps, _limits(args)
+    dt = frame_dt(fps, scene.dt)
+    substeps = substeps_per_frame(fps, dt)
+    if substeps > limits.substeps_per_frame:
+        raise SceneError([SceneIssue("dt", f"dt = {scene.dt:g} s takes {substeps:,} substeps per frame at {fps:g} "
+                                           f"fps, more than the limit of {limits.substeps_per_frame:,} (limit "
+                                           "substeps_per_frame): use a larger dt (--dt) or raise the limit with "
+                                           "--limit substeps_per_frame=N")])
+    if not math.isclose(dt, scene.dt, rel_tol=1e-9):
+        per = (f"{substeps} substeps per frame" if fps * dt < 1.5
+               else f"one step every {round(fps * dt)} frames")
+        print(f"cloth-sandbox: note: dt = {scene.dt:g} s does not divide a frame at {fps:g} fps "
+              f"({1 / (fps * scene.dt):.3g} steps per frame); using dt = {dt:.6g} s ({per}) so that the frames fall "
+              f"at exactly k / {fps:g} s and time runs at its true speed. Give a dt that divides "
+              f"1/{fps:g} s to keep your own.", file=sys.stderr)
+        scene = scene.model_copy(update={"dt": dt})
+    return scene
 
 
 def _simulation(args, scene):
@@ -147,7 +213,7 @@ def _view(args) -> int:
     from .runner import Runner
     from .viewer.window import ViewerWindow, check_display
 
-    scene = _load(args)
+    scene = _on_frames(args, _load(args))
     for option, path in (("--state-dump", args.state_dump), ("--screenshot", args.screenshot)):
         folder = path.parent if path is not None else None
         if folder is not None and not (folder.is_dir() and os.access(folder, os.W_OK)):
@@ -165,7 +231,7 @@ def _render(args) -> int:
     from .runner import Runner
     from .viewer.video import ViewerVideo
 
-    scene = _load(args)
+    scene = _on_frames(args, _load(args))
     output = args.output or Path(f"{args.scene.stem if args.scene else 'cape'}.mp4")  # the file's name, not the title
     frames = max(1, round(args.duration * args.fps))
     # checks the output before anything is built or simulated
@@ -184,10 +250,10 @@ def _render(args) -> int:
 def _validate(args) -> int:
     from .scene import SceneError, load_scene
 
-    status = EXIT_OK
+    status, limits = EXIT_OK, _limits(args)
     for path in args.scenes:
         try:
-            load_scene(path, args.overrides)
+            load_scene(path, args.overrides, limits=limits)
         except SceneError as exc:
             status = EXIT_USAGE
             for issue in exc.issues:

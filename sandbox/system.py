@@ -139,6 +139,8 @@ class ParticleSystem:
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
         self._grid_spring = record.field(shape=(max(len(self.grids), 1), len(GRID_OFFSETS)))
+        self._grid_offset = ti.Vector.field(2, ti.i32, len(GRID_OFFSETS))
+        self._grid_offset.from_numpy(np.array([o[:2] for o in GRID_OFFSETS], dtype=np.int32))
         # the general path: the springs of every other body, and the particles that gather them
         gridded = np.zeros(self.n, dtype=bool)
         on_grid = np.zeros(self.n_springs, dtype=bool)
@@ -321,11 +323,13 @@ class ParticleSystem:
                 f = ti.Vector.zero(self.dtype, 3)
                 if self.inv_mass[p] > 0:
                     i, j = k % nx, k // nx
-                    for o in ti.static(range(len(GRID_OFFSETS))):
-                        di, dj = ti.static(GRID_OFFSETS[o][0], GRID_OFFSETS[o][1])
+                    xp, vp = x[p], v[p]
+                    # a runtime loop over the stencil: the same speed as unrolled, a twelfth of the code
+                    for o in range(ti.static(len(GRID_OFFSETS))):
+                        di, dj = self._grid_offset[o][0], self._grid_offset[o][1]
                         if 0 <= i + di < nx and 0 <= j + dj < ny:
                             q = p + dj * nx + di
-                            f += self._spring_on_first(self._grid_spring[g, o], x[p], x[q], v[p], v[q])
+                            f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
                 a[p] = self._free_acceleration(x, v, p, f, t)
         if ti.static(self.n_loose > 0):
             ti.loop_config(serialize=self.serial_forces)

@@ -581,16 +581,25 @@ class ViewerVideo:
 
         final = self.frames_dir / f"frame_{index:05d}.png"
         temp = self.frames_dir / f".{final.name}.{os.getpid()}.partial.png"
+        data = memoryview(iio.imwrite("<bytes>", image, extension=".png"))
+        # plain writes: a file object would retry its flush when collected, and warn about a full disk again
+        fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
-            iio.imwrite(temp, image, extension=".png")
+            while data:
+                data = data[os.write(fd, data):]
+            os.close(fd)
+            fd = -1
             os.replace(temp, final)
         finally:
+            if fd >= 0:
+                os.close(fd)
             temp.unlink(missing_ok=True)
 
     def _png_failure(self, exc: BaseException, index: int) -> OutputError:
         name = self.frames_dir / f"frame_{index:05d}.png"
         problem = _disk_problem(exc, "") or getattr(exc, "strerror", None) or str(exc)
-        kept = f"the {index} frames before it are kept" if index else "no frames were written"
+        kept = (f"the {index} frame{'s' if index != 1 else ''} before it {'are' if index != 1 else 'is'} kept"
+                if index else "no frames were written")
         return OutputError(f"cannot write {name}: {problem}; {kept}")
 
 
