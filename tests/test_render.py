@@ -7,9 +7,11 @@ import sys
 import time
 
 import imageio.v3 as iio
+import imageio_ffmpeg
 import numpy as np
 import pytest
 
+import sandbox.cli
 from sandbox.cli import main
 
 SCENE = """
@@ -51,11 +53,29 @@ def _cli(*args, **env):
                           capture_output=True, text=True, timeout=300, cwd=os.getcwd())
 
 
+def _video_info(path) -> tuple[dict, int]:
+    """ffmpeg's metadata of a video and the number of frames it decodes to."""
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    return meta, sum(1 for _ in reader)
+
+
+@pytest.fixture
+def no_simulation(monkeypatch):
+    """Fail the test if the CLI gets as far as building a simulation."""
+    def refuse(args, scene):
+        raise AssertionError("the simulation was built before the output was checked")
+    monkeypatch.setattr(sandbox.cli, "_simulation", refuse)
+
+
 def test_one_second_video_has_every_frame_and_shows_the_cloth_falling(scene, tmp_path):
     out = tmp_path / "out.mp4"
     rc = main(["render", str(scene), "-o", str(out), "--duration", "1", "--fps", str(FPS),
                "--size", f"{WIDTH}x{HEIGHT}", "--quiet"])
     assert rc == 0
+    meta, count = _video_info(out)  # encoded by ffmpeg from the writer thread: H.264, every frame
+    assert meta["codec"].startswith("h264") and meta["pix_fmt"].startswith("yuv420p")
+    assert meta["size"] == (WIDTH, HEIGHT) and meta["fps"] == FPS and count == FPS
     frames = iio.imread(out, index=None)
     assert frames.shape == (FPS, HEIGHT, WIDTH, 3)
     caption_rows = HEIGHT - 70  # the caption sits in the bottom-left corner
@@ -105,15 +125,21 @@ def test_interrupted_render_leaves_no_file(scene, tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == [scene.name]
 
 
-def test_encoder_failure_exits_4(scene, tmp_path):
+@pytest.mark.parametrize("log, message", [
+    ("ffmpeg: broken on purpose", "the video encoder failed: ffmpeg: broken on purpose"),
+    ("[out#0/mp4 @ 0x1] Error writing trailer: No space left on device", "the disk is full"),
+])
+def test_encoder_failure_exits_4(scene, tmp_path, log, message):
+    # a fake ffmpeg that takes two frames, then fails as a real one does (a full disk, say)
     fake = tmp_path / "ffmpeg"
-    fake.write_text("#!/bin/sh\necho 'ffmpeg: broken on purpose' >&2\nexit 1\n")
+    fake.write_text(f"#!/bin/sh\nhead -c 20000 >/dev/null\necho '{log}' >&2\nexit 1\n")
     fake.chmod(0o755)
     out = tmp_path / "out.mp4"
     result = _cli("render", scene, "-o", out, "--duration", "0.5", "--size", "64x48", "--quiet",
                   IMAGEIO_FFMPEG_EXE=str(fake))
     assert result.returncode == 4, result.stderr
-    assert "encoder" in result.stderr and "Traceback" not in result.stderr
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert "Broken pipe" not in result.stderr and "-pix_fmt" not in result.stderr  # no ffmpeg command line
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([scene.name, "ffmpeg"])
 
@@ -148,3 +174,239 @@ def test_collapsed_cloth_gets_finite_normals():
     assert np.isfinite(normals).all()
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, rtol=1e-6)
     assert np.isfinite(renderer.mesh_normal.to_numpy()).all()
+
+
+# -- what the exporter writes ------------------------------------------------------------
+
+
+def _frame_buffer(size=(64, 48)):
+    """A real GGUI read-back (``width x height x 4`` float) of the cape's first frame."""
+    import taichi as ti
+
+    import sandbox
+    from sandbox.viewer.camera import OrbitCamera
+    from sandbox.viewer.render import BACKGROUND, DrawOptions, SceneRenderer, scene_bounds
+    from sandbox.viewer.video import _window
+
+    sim = sandbox.Simulation(sandbox.cli.default_scene())
+    window = _window("test", size, show=False)
+    try:
+        canvas, scene, camera = window.get_canvas(), window.get_scene(), ti.ui.Camera()
+        OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera).apply(camera)
+        renderer = SceneRenderer(sim)
+        renderer.update()
+        for _ in range(2):
+            scene.set_camera(camera)
+            renderer.draw(scene, DrawOptions(), np.array(sim.scene.camera.position))
+            canvas.set_background_color(BACKGROUND)
+            canvas.scene(scene)
+            buffer = window.get_image_buffer_as_numpy()
+    finally:
+        window.destroy()
+    return buffer
+
+
+def test_kernel_conversion_equals_image_from_buffer():
+    from sandbox.viewer.video import image_from_buffer, image_into
+
+    buffer = _frame_buffer()
+    expected = image_from_buffer(buffer)
+    assert expected.shape == (48, 64, 3) and expected.std() > 10  # a picture, not a flat colour
+    assert np.array_equal(image_into(buffer, np.empty_like(expected)), expected)
+    # out of range, exact steps of 1/255 and a size that is no multiple of the 16-pixel tiles
+    rng = np.random.default_rng(1)
+    odd = np.concatenate([rng.uniform(-0.2, 1.2, (70, 25, 4)), rng.integers(0, 256, (70, 25, 4)) / 255.0],
+                         axis=1).astype(np.float32)
+    expected = image_from_buffer(odd)
+    assert np.array_equal(image_into(odd, np.empty_like(expected)), expected)
+
+
+def test_mesh_update_is_one_kernel_that_matches_the_state():
+    # positions, grid normals, triangle corners, posed obstacles and pins, against numpy
+    import sandbox
+    from sandbox.viewer.render import SceneRenderer, scene_bounds
+    from sandbox.viewer.shapes import obstacle_mesh
+
+    sim = sandbox.Simulation({
+        "dt": 2e-3, "bodies": [{"type": "cloth", "resolution": [6, 5], "pins": ["top_left", "top_right"]}],
+        "obstacles": [{"type": "sphere", "center": [0.0, -0.6, 0.3], "radius": 0.2,
+                       "motion": {"type": "orbit", "center": [0.3, 0.0, 0.0], "period": 2.0}},
+                      {"type": "plane", "point": [0.0, -1.5, 0.0], "normal": [0.0, 1.0, 0.0]}]})
+    renderer = SceneRenderer(sim)
+    sim.step(60)
+    launches = []
+    kernel = renderer._update
+    renderer._update = lambda *args: launches.append(1) or kernel(*args)
+    renderer.update()
+    assert len(launches) == 1
+    x = sim.positions()
+    np.testing.assert_allclose(renderer.pos.to_numpy(), x, atol=1e-6)
+    grid = x.reshape(5, 6, 3)  # rows top to bottom
+    pad = np.pad(grid, ((1, 1), (1, 1), (0, 0)), mode="edge")
+    normal = np.cross(pad[1:-1, 2:] - pad[1:-1, :-2], pad[:-2, 1:-1] - pad[2:, 1:-1]).reshape(-1, 3)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    np.testing.assert_allclose(renderer.normal.to_numpy(), normal, atol=1e-5)
+    corners = renderer.mesh_pos.to_numpy()
+    first = renderer.n_obstacle_corners
+    np.testing.assert_allclose(corners[first:], x[renderer.triangle_indices], atol=1e-6)
+    lo, hi = scene_bounds(sim)
+    extent = float(np.linalg.norm(hi - lo))
+    for obstacle in sim.obstacles:
+        points, _, triangles = obstacle_mesh(obstacle, extent)
+        pose = obstacle.state_at(sim.time)
+        count = triangles.size
+        np.testing.assert_allclose(corners[:count], pose.center + points[triangles.reshape(-1)] @ pose.rotation.T,
+                                   atol=1e-5)
+        corners = corners[count:]
+    assert sim.obstacles[0].moving and sim.time > 0.1
+    assert renderer.n_pinned == 2
+    np.testing.assert_allclose(renderer.pinned.to_numpy()[:2], x[[0, 5]], atol=1e-6)
+
+
+# -- where the output may go (issue 12) ---------------------------------------------------
+
+
+def _fifo(tmp_path):
+    path = tmp_path / "fifo.mp4"
+    os.mkfifo(path)
+    return path
+
+
+def _link(tmp_path):
+    target = tmp_path / "target.mp4"
+    target.write_bytes(b"keep me")
+    path = tmp_path / "link.mp4"
+    path.symlink_to(target)
+    return path
+
+
+@pytest.mark.parametrize("make, kind", [
+    (lambda tmp: "/dev/null", "a character device"),
+    (lambda tmp: tmp, "a folder"),
+    (_fifo, "a FIFO"),
+    (_link, "a symbolic link"),
+], ids=["device", "folder", "fifo", "symlink"])
+def test_output_that_is_not_a_regular_file_is_refused_before_simulating(scene, tmp_path, no_simulation,
+                                                                         capsys, make, kind):
+    path = make(tmp_path)
+    before = os.lstat(path)
+    rc = main(["render", str(scene), "-o", str(path), "--quiet", "--size", "64x48"])
+    assert rc == 4
+    assert kind in capsys.readouterr().err
+    after = os.lstat(path)
+    assert (after.st_mode, after.st_ino, after.st_rdev) == (before.st_mode, before.st_ino, before.st_rdev)
+    if kind == "a symbolic link":
+        assert (tmp_path / "target.mp4").read_bytes() == b"keep me"
+    assert not [p for p in tmp_path.iterdir() if "partial" in p.name]
+
+
+def test_follow_symlinks_writes_the_target_and_keeps_the_link(scene, tmp_path):
+    link = _link(tmp_path)
+    rc = main(["render", str(scene), "-o", str(link), "--follow-symlinks", "--duration", "0.25", "--fps", "8",
+               "--size", "64x48", "--quiet", "--no-caption"])
+    assert rc == 0
+    assert link.is_symlink() and os.readlink(link) == str(tmp_path / "target.mp4")
+    assert _video_info(tmp_path / "target.mp4")[1] == 2
+
+
+def test_stale_partials_of_dead_processes_are_removed(scene, tmp_path):
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    stale = tmp_path / f".out.mp4.{dead.pid}.partial.mp4"
+    live = tmp_path / f".out.mp4.{os.getppid()}.partial.mp4"  # the parent of this process is alive
+    other = tmp_path / ".notes.partial.txt"
+    for path in (stale, live, other):
+        path.write_bytes(b"x")
+    rc = main(["render", str(scene), "-o", str(tmp_path / "out.mp4"), "--duration", "0.25", "--fps", "8",
+               "--size", "64x48", "--quiet", "--no-caption"])
+    assert rc == 0
+    assert not stale.exists() and live.exists() and other.exists()
+    assert _video_info(tmp_path / "out.mp4")[1] == 2
+
+
+def test_partial_names_are_never_shared(tmp_path):
+    from sandbox.viewer.video import ViewerVideo
+
+    target = tmp_path / "out.mp4"
+    first, second = (ViewerVideo._partial_path(target, "mp4") for _ in range(2))
+    assert first != second and first.exists() and second.exists()
+    assert first.name == f".out.mp4.{os.getpid()}.partial.mp4"
+
+
+def test_two_renders_to_one_path_leave_one_whole_video(scene, tmp_path):
+    out = tmp_path / "out.mp4"
+    runs = [subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), "-o", str(out),
+                              "--duration", duration, "--fps", "8", "--size", "64x48", "--no-caption"],
+                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for duration in ("0.5", "1")]
+    results = [run.communicate(timeout=300) for run in runs]
+    assert [run.returncode for run in runs] == [0, 0], results
+    for stdout, stderr in results:
+        assert "compiling kernels…" in stderr and "compiling" not in stdout
+    assert _video_info(out)[1] in (4, 8)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([scene.name, out.name])
+
+
+def test_frames_into_a_folder_with_files_needs_overwrite(scene, tmp_path, monkeypatch, capsys):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k in range(5):  # an earlier, longer run
+        (folder / f"frame_{k:05d}.png").write_bytes(b"old")
+    (folder / "notes.txt").write_text("mine")
+    args = ["render", str(scene), "--frames", str(folder), "--duration", "0.25", "--fps", "8",
+            "--size", "64x48", "--quiet", "--no-caption"]
+    with monkeypatch.context() as m:
+        m.setattr(sandbox.cli, "_simulation", lambda *a: pytest.fail("simulated before checking the folder"))
+        assert main(args) == 4
+    err = capsys.readouterr().err
+    assert "is not empty" in err and "--overwrite" in err
+    assert len(list(folder.iterdir())) == 6
+    assert main(args + ["--overwrite"]) == 0
+    assert sorted(p.name for p in folder.iterdir()) == ["frame_00000.png", "frame_00001.png", "notes.txt"]
+    assert iio.imread(folder / "frame_00001.png").shape == (48, 64, 3)
+
+
+def test_interrupted_frames_render_says_what_it_kept(scene, tmp_path):
+    folder = tmp_path / "frames"
+    proc = subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), "--frames", str(folder),
+                             "--duration", "600", "--size", "64x48", "--quiet"],
+                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(folder.glob("frame_*.png"))) < 3:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.1)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    kept = sorted(folder.iterdir())
+    assert [p.name for p in kept] == [f"frame_{k:05d}.png" for k in range(len(kept))]  # no partial PNG
+    assert f"interrupted; the {len(kept)} PNG frames written so far are kept in {folder}" in err
+
+
+def _tmpfs(path, size_kb):
+    path.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_kb}k", "tmpfs", str(path)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+
+
+@pytest.mark.parametrize("mode", ["video", "frames"])
+def test_full_disk_is_a_clear_output_error(scene, tmp_path, mode):
+    disk = tmp_path / "disk"
+    _tmpfs(disk, 8)
+    try:
+        out = ["-o", disk / "out.mp4"] if mode == "video" else ["--frames", disk / "frames"]
+        result = _cli("render", scene, *out, "--duration", "2", "--fps", "12", "--size", "160x120", "--quiet")
+        assert result.returncode == 4, result.stderr
+        assert "the disk is full" in result.stderr
+        assert "Broken pipe" not in result.stderr and "Exception ignored" not in result.stderr
+        assert "Traceback" not in result.stderr
+        files = [p for p in disk.rglob("*") if p.is_file()]
+        assert all(p.stat().st_size > 0 and p.name.startswith("frame_") for p in files)  # no partial, no empty PNG
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)

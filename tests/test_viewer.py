@@ -78,7 +78,7 @@ class Viewer:
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "sandbox", "view", str(scene), "--size", f"{WIDTH}x{HEIGHT}",
              "--fps", "30", "--state-dump", str(self.dump)],
-            env=self.env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)  # imgui.ini goes there
+            env=self.env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # imgui.ini goes there
         self.seq = 0
 
     def xdotool(self, *args):
@@ -89,7 +89,7 @@ class Viewer:
         deadline = time.monotonic() + timeout
         self.proc.send_signal(signal.SIGUSR1)
         while time.monotonic() < deadline:
-            assert self.proc.poll() is None, self.proc.stdout.read().decode()
+            assert self.proc.poll() is None, self.proc.communicate()
             if self.dump.exists():
                 state = json.loads(self.dump.read_text())
                 if state["seq"] > self.seq:
@@ -112,7 +112,7 @@ class Viewer:
         """The first dump with simulated time past zero (the window is up and stepping)."""
         deadline = time.monotonic() + timeout
         while not self.dump.exists():  # written after the first frame: SIGUSR1 is handled from then on
-            assert self.proc.poll() is None, self.proc.stdout.read().decode()
+            assert self.proc.poll() is None, self.proc.communicate()
             assert time.monotonic() < deadline, "the viewer did not start"
             time.sleep(0.1)
         while time.monotonic() < deadline:
@@ -200,4 +200,6 @@ def test_pause_step_reset_integrator_and_drag(viewer):
     assert reset["integrator"] == switched["integrator"]
 
     viewer.xdotool("key", "Escape")
-    assert viewer.proc.wait(30) == 0
+    out, err = viewer.proc.communicate(timeout=30)
+    assert viewer.proc.returncode == 0
+    assert "compiling kernels…" in err.decode() and b"compiling" not in out  # on stderr, before the first frame
