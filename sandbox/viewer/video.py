@@ -218,8 +218,8 @@ class _FrameWriter:
 
     def _raise(self) -> None:
         if self.error is not None:
+            self._abort = True  # first: the thread writes nothing more
             error, self.error = self.error, None
-            self._abort = True
             raise self._describe(error, self.written)
 
     def buffer(self) -> np.ndarray:
@@ -279,6 +279,7 @@ class _Encoder:
             return self.proc.returncode
 
     def kill(self) -> None:
+        """Stop ffmpeg if it still runs and let go of its pipe and log."""
         if self.proc.poll() is None:
             self.proc.kill()
         try:
@@ -286,6 +287,7 @@ class _Encoder:
         except OSError:
             pass
         self.proc.wait()
+        self.log.close()
 
 
 class Progress:
