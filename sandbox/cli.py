@@ -141,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
                               description="Check scene files and print every problem with its position; "
                                           "exit 2 if any scene has one.")
     validate.add_argument("scenes", nargs="+", type=Path, metavar="SCENE")
+    validate.add_argument("--precision", choices=PRECISIONS, default="f32",
+                          help="check that every value fits this float precision (default f32)")
     validate.set_defaults(func=_validate)
 
     schema = sub.add_parser("schema", parents=[debugging], help="print the scene file JSON Schema",
@@ -195,10 +197,9 @@ def _on_frames(args, scene):
     if not math.isclose(dt, scene.dt, rel_tol=1e-9):
         per = (f"{substeps} substeps per frame" if fps * dt < 1.5
                else f"one step every {round(fps * dt)} frames")
-        print(f"cloth-sandbox: note: dt = {scene.dt:g} s does not divide a frame at {fps:g} fps "
-              f"({1 / (fps * scene.dt):.3g} steps per frame); using dt = {dt:.6g} s ({per}) so that the frames fall "
-              f"at exactly k / {fps:g} s and time runs at its true speed. Give a dt that divides "
-              f"1/{fps:g} s to keep your own.", file=sys.stderr)
+        print(f"cloth-sandbox: note: dt = {scene.dt:g} s is {1 / (fps * scene.dt):.3g} steps per frame at {fps:g} "
+              f"fps; using dt = {dt:.6g} s ({per}) so that frames fall at exactly k / {fps:g} s and time runs at "
+              f"its true speed (give a dt that divides 1/{fps:g} s to keep your own)", file=sys.stderr)
         scene = scene.model_copy(update={"dt": dt})
     return scene
 
@@ -253,7 +254,7 @@ def _validate(args) -> int:
     status, limits = EXIT_OK, _limits(args)
     for path in args.scenes:
         try:
-            load_scene(path, args.overrides, limits=limits)
+            load_scene(path, args.overrides, precision=args.precision, limits=limits)
         except SceneError as exc:
             status = EXIT_USAGE
             for issue in exc.issues:
@@ -297,12 +298,73 @@ def _error(message: str) -> None:
     print(f"cloth-sandbox: error: {message}", file=sys.stderr)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
+class Signalled(KeyboardInterrupt):
+    """A SIGINT, SIGTERM or SIGHUP, raised where the program is so that every clean-up runs."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+_SIGNALS = {signal.SIGINT: "interrupted", signal.SIGTERM: "terminated", signal.SIGHUP: "hung up"}
+
+
+def _raise_signal(signum, frame):
+    raise Signalled(signum)
+
+
+def _catch_signals() -> dict:
+    """Make SIGINT, SIGTERM and SIGHUP raise :class:`Signalled`; returns the handlers to put back."""
+    previous = {}
+    for signum in _SIGNALS:
+        try:
+            previous[signum] = signal.signal(signum, _raise_signal)
+        except (ValueError, OSError):  # not the main thread
+            pass
+    return previous
+
+
+def _plugin_frame(exc: BaseException) -> tuple[str, int] | None:
+    """Where in a plugin's own code ``exc`` was raised (the innermost such frame), or None.
+
+    A plugin is a module outside cloth-sandbox and Taichi that defines an integrator or a constraint.
+    """
+    from .constraint import Constraint
+    from .integrator import Integrator
+
+    found = None
+    for frame, line in traceback.walk_tb(exc.__traceback__):
+        module = frame.f_globals.get("__name__", "")
+        if module.partition(".")[0] in ("sandbox", "integrators", "constraints", "taichi"):
+            continue
+        if any(isinstance(v, type) and issubclass(v, (Integrator, Constraint)) and v.__module__ == module
+               for v in list(frame.f_globals.values())):
+            found = (frame.f_code.co_filename, line)
+    return found
+
+
+def _innermost(exc: BaseException) -> str:
+    frames = list(traceback.walk_tb(exc.__traceback__))
+    return f" ({frames[-1][0].f_code.co_filename}:{frames[-1][1]})" if frames else ""
 
 
 def main(argv=None) -> int:
     """Run the command line; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    previous = _catch_signals()
+    try:
+        return _main(argv)
+    except Signalled as exc:  # during start-up or a message; the command's own clean-up has run
+        if "--debug" in argv:
+            traceback.print_exc()
+        _error(_SIGNALS[exc.signum])
+        return 128 + exc.signum
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+
+
+def _main(argv) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
@@ -311,38 +373,51 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_USAGE
+    try:
+        return _run(args)
+    except Signalled as exc:
+        if args.debug:
+            traceback.print_exc()
+        kept = args.kept() if hasattr(args, "kept") else "no video was written"
+        _error(_SIGNALS[exc.signum] + (f"; {kept}" if args.command == "render" else ""))
+        return 128 + exc.signum
 
+
+def _run(args) -> int:
     from .plugins import PluginError
     from .runtime import BackendError
     from .scene import SceneError
     from .simulation import Diverged
     from .viewer.video import OutputError
 
-    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         return args.func(args)
-    except SceneError as exc:
-        scene = getattr(args, "scene", None) or default_scene()
-        _error(f"the scene {scene} cannot be used:")
-        for issue in exc.issues:
-            print(f"  {issue}", file=sys.stderr)
-        return EXIT_USAGE
-    except PluginError as exc:
-        _error(str(exc))
-        return EXIT_USAGE
-    except Diverged as exc:
-        partial = args.kept() if hasattr(args, "kept") else "no video was written"
-        _error(f"{exc}. The render stopped; {partial}.")
-        return EXIT_DIVERGED
-    except (OutputError, BackendError) as exc:
-        _error(str(exc))
-        return EXIT_OUTPUT
-    except KeyboardInterrupt:
-        kept = args.kept() if hasattr(args, "kept") else "no video was written"
-        _error("interrupted" + (f"; {kept}" if args.command == "render" else ""))
-        return EXIT_INTERRUPTED
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    except Exception as exc:  # a Signalled is a BaseException: it goes on to _main, after the clean-up
+        if args.debug:
+            traceback.print_exc()
+        if isinstance(exc, SceneError):
+            scene = getattr(args, "scene", None) or default_scene()
+            _error(f"the scene {scene} cannot be used:")
+            for issue in exc.issues:
+                print(f"  {issue}", file=sys.stderr)
+            return EXIT_USAGE
+        if isinstance(exc, PluginError):  # found but failing to load is the plugin's fault, not found is usage
+            _error(str(exc))
+            return EXIT_PLUGIN if exc.__cause__ is not None else EXIT_USAGE
+        if isinstance(exc, Diverged):
+            partial = args.kept() if hasattr(args, "kept") else "no video was written"
+            _error(f"{exc}. The render stopped; {partial}.")
+            return EXIT_DIVERGED
+        if isinstance(exc, (OutputError, BackendError)):
+            _error(str(exc))
+            return EXIT_OUTPUT
+        hint = "" if args.debug else "; run with --debug for the traceback"
+        where = _plugin_frame(exc)
+        if where is not None:
+            _error(f"a plugin failed: {type(exc).__name__}: {exc} ({where[0]}:{where[1]}){hint}")
+            return EXIT_PLUGIN
+        _error(f"internal error: {type(exc).__name__}: {exc}{_innermost(exc)}{hint}; please report it")
+        return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

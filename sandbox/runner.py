@@ -2,8 +2,10 @@
 
 One loop drives the window, the video file and the null backend alike; the
 runner never asks which one it has. Per frame it shows the current state,
-then advances ``round(1 / (fps dt))`` substeps of the scene's ``dt``, so
-simulated time runs at the scene's rate whatever the display does. A machine
+then advances ``round(1 / (fps dt))`` substeps of the scene's ``dt`` (or one
+step every ``round(fps dt)`` frames when a step is longer than a frame), so
+simulated time runs at the scene's rate whatever the display does; with a
+``dt`` from :func:`frame_dt` the frames fall at exactly ``k / fps``. A machine
 that cannot keep up makes the viewer say so (:attr:`Runner.behind`) instead of
 silently slowing time down.
 
@@ -34,12 +36,28 @@ import taichi as ti
 from .interaction import Interaction
 from .simulation import Diverged, Simulation
 
-__all__ = ["Runner", "substeps_per_frame"]
+__all__ = ["Runner", "substeps_per_frame", "frame_dt"]
 
 
-def substeps_per_frame(fps: float, dt: float) -> int:
-    """``round(1 / (fps dt))``, at least one."""
+def substeps_per_frame(fps: float, dt: float, frame: int | None = None) -> int:
+    """Steps of ``dt`` before ``frame``: ``round(1 / (fps dt))``, at least one.
+
+    A ``dt`` of ``m = round(fps dt) >= 2`` frames is one step on every m-th frame and none on the
+    others (with ``frame`` None: 1, the steps of a frame that has one).
+    """
+    frames_per_step = round(fps * dt)
+    if frames_per_step >= 2:
+        return 1 if frame is None or frame % frames_per_step == 0 else 0
     return max(1, round(1.0 / (fps * dt)))
+
+
+def frame_dt(fps: float, dt: float) -> float:
+    """The step nearest ``dt`` with frames at exactly ``k / fps``: ``1 / (fps n)`` for ``n`` substeps
+    per frame, or ``m / fps`` for one step every ``m`` frames (see :func:`substeps_per_frame`)."""
+    frames_per_step = round(fps * dt)
+    if frames_per_step >= 2:
+        return frames_per_step / fps
+    return 1.0 / (fps * substeps_per_frame(fps, dt))
 
 
 class Runner:
@@ -109,8 +127,10 @@ class Runner:
             return
         self._step_requested = False
         try:
-            self.interaction.step_frame(self.substeps)
-            self.simulation.check_divergence()
+            substeps = substeps_per_frame(self.fps, self.simulation.dt, self.frame)
+            if substeps:
+                self.interaction.step_frame(substeps)
+                self.simulation.check_divergence()
         except Diverged as error:
             self._restore()
             self.paused, self.error = True, error
@@ -159,8 +179,8 @@ class Runner:
         self.simulation.set_integrator(spec)
 
     def set_dt(self, dt: float) -> None:
-        """Change the step [s]; substeps per frame follow."""
-        self.simulation.dt = float(dt)
+        """Change the step [s] to the nearest that puts frames at exactly k / fps; substeps follow."""
+        self.simulation.dt = frame_dt(self.fps, float(dt))
 
     # -- pace -----------------------------------------------------------------------
 

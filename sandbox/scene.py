@@ -752,7 +752,7 @@ def _body_issues(b: int, body) -> list[tuple[tuple, str]]:
                 issues.append((("bodies", b, "springs", s, "j"), "a spring needs two distinct particles"))
             elif spring.rest_length is None and max(spring.i, spring.j) < n:
                 pi, pj = body.particles[spring.i].position, body.particles[spring.j].position
-                if sum((a - c) ** 2 for a, c in zip(pi, pj)) == 0.0:
+                if math.dist(pi, pj) == 0.0:  # scaled, so 1e300 apart does not overflow
                     issues.append((("bodies", b, "springs", s),
                                    "the ends start at the same position: give a rest_length"))
         for k, particle in enumerate(body.particles):

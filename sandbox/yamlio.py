@@ -124,6 +124,11 @@ _MERGE = "tag:yaml.org,2002:merge"
 _NO_KEY = object()
 
 
+def _too_deep(limits: Limits) -> str:
+    return (f"lists and mappings nest more than {limits.nesting} levels deep here "
+            "(limit nesting; raise it with --limit nesting=N)")
+
+
 class _Open:
     """A list or mapping whose end event has not come yet."""
 
@@ -258,8 +263,7 @@ class _Builder:
     def start(self, event, empty):
         path = self.begin(event, collection=True)
         if len(self.stack) >= self.limits.nesting:
-            raise self.error(f"lists and mappings nest more than {self.limits.nesting} levels deep here "
-                             "(limit nesting; raise it with --limit nesting=N)", event, path)
+            raise self.error(_too_deep(self.limits), event, path)
         if event.tag not in _COLLECTION_TAGS:
             raise self.error(f"the tag '{event.tag}' is not supported in scene files", event, path)
         self.anchor(event)
@@ -376,6 +380,8 @@ def load_yaml(source: str | Path, *, text: str | None = None, limits: Limits | N
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         line, col = (mark.line + 1, mark.column + 1) if mark else (None, None)
+        if "maximum nesting depth" in (exc.problem or ""):  # libyaml's own bound (1000), met while scanning ahead
+            raise YamlError(_too_deep(limits), file, line, col) from None
         raise YamlError(_syntax_message(exc, text), file, line, col) from None
     except yaml.reader.ReaderError as exc:  # the characters were checked above; the parser may still object
         raise YamlError(f"invalid YAML: {exc}", file) from None

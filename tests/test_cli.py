@@ -1,5 +1,6 @@
 """The command line: validate, plugins, --set overrides, exit codes; and the runner behind it."""
 
+import math
 import os
 import subprocess
 import sys
@@ -11,7 +12,7 @@ import pytest
 import sandbox
 from sandbox.cli import default_scene, main
 from sandbox.overrides import apply_overrides, parse_override
-from sandbox.runner import Runner, substeps_per_frame
+from sandbox.runner import Runner, frame_dt, substeps_per_frame
 from sandbox.viewer.video import ViewerNull
 
 GOOD = """
@@ -148,6 +149,25 @@ def test_substeps_per_frame_is_round_one_over_fps_dt():
     assert substeps_per_frame(60, 0.001) == 17
     assert substeps_per_frame(30, 0.0005) == 67
     assert substeps_per_frame(30, 0.1) == 1
+
+
+def test_frame_dt_puts_frames_at_exactly_k_over_fps():
+    assert frame_dt(30, 0.02) == 1 / 60            # 1.67 steps per frame: 2 of 1/60 s (euler_explodes)
+    assert frame_dt(30, 0.01) == 1 / 90            # 3.33: 3 of 1/90 s (euler_spiral)
+    assert frame_dt(60, 1 / 600) == 1 / 600        # already divides the frame
+    assert frame_dt(30, 1.0) == 1.0                # a step of 30 frames
+    assert frame_dt(30, 0.05) == 2 / 30            # 1.5 frames per step: 2 of them
+    assert [substeps_per_frame(30, 1 / 15, k) for k in range(5)] == [1, 0, 1, 0, 1]
+    for fps, dt in [(30, 0.02), (30, 0.01), (24, 0.0015), (60, 0.07), (29.97, 0.001)]:
+        backend = Recorder()
+        Runner(_pendulum(dt=frame_dt(fps, dt)), backend, fps=fps, frames=61).run()
+        step = frame_dt(fps, dt)
+        shown = [math.floor(k / (fps * step) + 1e-9) * step for k in range(61)]  # the last step at or before k / fps
+        assert np.allclose(backend.times, shown, rtol=1e-6, atol=1e-9), (fps, dt)
+        assert backend.times[-1] == pytest.approx(60 / fps, rel=1e-6, abs=step)
+    runner = Runner(_pendulum(), ViewerNull(), fps=50)
+    runner.set_dt(0.0011)                          # the viewer's dt slider: 18.2 steps per frame
+    assert runner.simulation.dt == 1 / 900 and runner.substeps == 18
 
 
 def test_runner_frames_advance_one_frame_of_substeps_each():
