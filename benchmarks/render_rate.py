@@ -1,10 +1,11 @@
 """Headless export speed: ``cloth-sandbox render`` of a scene against a bare GGUI loop, same run.
 
 The bare loop is what GGUI alone costs for the picture: an off-screen window
-of the same size draws the scene's first frame (the same triangles, colours,
-lights and pins, as static fields, with the same draw calls) and reads every
-frame back with ``get_image_buffer_as_numpy``, and nothing else: no
-simulation, no conversion, no encoding. The export runs the real
+of the same size draws the scene's first frame (the same triangles, lights
+and pins, built once with numpy as static fields, in one mesh and one
+particles call) and reads every frame back with
+``get_image_buffer_as_numpy``, and nothing else: no simulation, no
+conversion, no encoding. The export runs the real
 :class:`~sandbox.viewer.ViewerVideo` through the :class:`~sandbox.runner.Runner`
 into an H.264 file, from opening the window to the renamed MP4; once with the
 simulation and once paused, which is the export's own cost. Rounds alternate
@@ -39,31 +40,53 @@ import sandbox  # noqa: E402
 from sandbox.cli import default_scene  # noqa: E402
 from sandbox.runner import Runner  # noqa: E402
 from sandbox.viewer.camera import OrbitCamera  # noqa: E402
-from sandbox.viewer.render import BACKGROUND, PIN_COLOUR, DrawOptions, SceneRenderer, scene_bounds  # noqa: E402
+from sandbox.viewer.render import (BACKGROUND, CLOTH_COLOURS, OBSTACLE_COLOUR, PIN_COLOUR,  # noqa: E402
+                                   scene_bounds)
+from sandbox.viewer.shapes import obstacle_mesh  # noqa: E402
 from sandbox.viewer.video import ViewerVideo, _window  # noqa: E402
 
 
 class StaticPicture:
-    """The scene's first frame as plain fields, drawn with GGUI calls only."""
+    """The scene's first frame as plain fields, built with numpy (not by the viewer), drawn by GGUI calls."""
 
     def __init__(self, sim):
-        renderer = SceneRenderer(sim)
-        renderer.update()
+        x = sim.positions()
+        lo, hi = scene_bounds(sim)
+        extent = float(np.linalg.norm(hi - lo)) or 1.0
+        points, normals, colours = [], [], []
+        for obstacle in sim.obstacles:
+            body, body_n, triangles = obstacle_mesh(obstacle, extent)
+            pose, corners = obstacle.state_at(0.0), triangles.reshape(-1)
+            points.append(pose.center + body[corners] @ pose.rotation.T)
+            normals.append(body_n[corners] @ pose.rotation.T)
+            colours.append(np.tile(OBSTACLE_COLOUR, (len(corners), 1)))
+        for body in sim.system.bodies:
+            if body.type != "cloth":
+                continue
+            nx, ny = body.grid
+            grid = x[body.first_particle:body.first_particle + nx * ny].reshape(ny, nx, 3)
+            pad = np.pad(grid, ((1, 1), (1, 1), (0, 0)), mode="edge")
+            n = np.cross(pad[1:-1, 2:] - pad[1:-1, :-2], pad[:-2, 1:-1] - pad[2:, 1:-1]).reshape(-1, 3)
+            n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+            corners = body.triangles.reshape(-1)
+            points.append(x[corners])
+            normals.append(n[corners - body.first_particle])
+            colours.append(np.tile(CLOTH_COLOURS[0][0], (len(corners), 1)))
+        self.count = sum(len(p) for p in points)
+        self.pos, self.normal, self.colour = (self._field(a) for a in (points, normals, colours))
+        pinned = x[sim.system.inv_mass.to_numpy() == 0]
+        self.n_pinned = len(pinned)
+        self.pinned = self._field([pinned])
+        self.radius = 0.01 * extent
+        self.camera = OrbitCamera.framing(lo, hi, sim.scene.camera)
 
-        def copy(field, count=None):
-            data = field.to_numpy()[:count]
-            out = ti.Vector.field(3, ti.f32, max(len(data), 1))
-            if len(data):
-                out.from_numpy(data)
-            return out
-
-        self.count = renderer.n_corners
-        self.pos, self.normal = copy(renderer.mesh_pos), copy(renderer.mesh_normal)
-        self.colour = copy(renderer.mesh_checker)
-        self.n_pinned = renderer.n_pinned
-        self.pinned = copy(renderer.pinned, renderer.n_pinned)
-        self.radius = renderer.radius
-        self.camera = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
+    @staticmethod
+    def _field(arrays):
+        data = np.concatenate(arrays).astype(np.float32) if arrays else np.zeros((0, 3), np.float32)
+        field = ti.Vector.field(3, ti.f32, max(len(data), 1))
+        if len(data):
+            field.from_numpy(data)
+        return field
 
     def draw(self, scene, camera):
         eye = self.camera.eye()
@@ -76,7 +99,7 @@ class StaticPicture:
         if self.count:
             scene.mesh(self.pos, normals=self.normal, per_vertex_color=self.colour, two_sided=True)
         if self.n_pinned:
-            scene.particles(self.pinned, radius=self.radius * 1.6, color=PIN_COLOUR, index_count=self.n_pinned)
+            scene.particles(self.pinned, radius=self.radius, color=PIN_COLOUR, index_count=self.n_pinned)
 
 
 def bare_loop(picture: StaticPicture, size, frames: int) -> float:
@@ -97,9 +120,12 @@ class TimedRunner(Runner):
     """Books the simulation's share of a frame to the video's clock."""
 
     def advance(self):
-        self.backend.clock.start()
+        clock = getattr(self.backend, "clock", None)  # (an older exporter has none)
+        if clock is not None:
+            clock.start()
         super().advance()
-        self.backend.clock.lap("simulation")
+        if clock is not None:
+            clock.lap("simulation")
 
 
 def export(scene, size, frames: int, fps: float, paused: bool, out: Path):
@@ -114,7 +140,7 @@ def export(scene, size, frames: int, fps: float, paused: bool, out: Path):
     seconds = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     ffmpeg = (after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime) / frames
-    return seconds, video.clock.medians(), ffmpeg
+    return seconds, video.clock.medians() if hasattr(video, "clock") else {}, ffmpeg
 
 
 def command(scene, size, frames: int, fps: float, out: Path) -> float:

@@ -1,8 +1,8 @@
 """Viewer frame rate: ``cloth-sandbox view`` of a scene against a bare GGUI window, same run.
 
 The bare window is what GGUI alone costs: a window of the same size draws the
-scene's first frame (the same triangles, colours, lights and pins as static
-fields, with the same draw calls) and a panel with as many widgets as the
+scene's first frame (the same triangles, lights and pins as static fields, in
+one mesh and one particles call; see render_rate.py) and a panel with as many widgets as the
 viewer's (texts, buttons, sliders, checkboxes), polls events and presents, and
 nothing else. The viewer is the real :class:`~sandbox.viewer.ViewerWindow`
 driven by the :class:`~sandbox.runner.Runner`, once simulating and once
@@ -99,16 +99,20 @@ def viewer(scene, size, frames: int, fps: float, paused: bool):
 
     class TimedRunner(Runner):
         def advance(self):
-            self.backend.clock.start()
+            clock = getattr(self.backend, "clock", None)  # (an older viewer has none)
+            if clock is not None:
+                clock.start()
             super().advance()
-            self.backend.clock.lap("simulation")
+            if clock is not None:
+                clock.lap("simulation")
 
     sim = sandbox.Simulation(scene)
     window = Window(size=size, fps=fps, paused=paused)
     window.shown = []
     TimedRunner(sim, window, fps=fps, frames=frames + 1).run()
     (w0, t0), (w1, t1) = window.shown[1], window.shown[-1]
-    return (len(window.shown) - 2) / (w1 - w0), (t1 - t0) / (w1 - w0), window.clock.medians()
+    medians = window.clock.medians() if hasattr(window, "clock") else {}  # (an older viewer has none)
+    return (len(window.shown) - 2) / (w1 - w0), (t1 - t0) / (w1 - w0), medians
 
 
 def first_frame(scene, size) -> float:
@@ -116,8 +120,8 @@ def first_frame(scene, size) -> float:
     with tempfile.TemporaryDirectory() as folder:
         dump = Path(folder) / "state.json"
         start = time.perf_counter()
-        proc = subprocess.Popen([sys.executable, "-m", "sandbox", "view", str(scene), "--size", f"{size[0]}x{size[1]}",
-                                 "--state-dump", str(dump)], cwd=folder,
+        proc = subprocess.Popen([sys.executable, "-m", "sandbox", "view", str(scene),
+                                 "--size", f"{size[0]}x{size[1]}", "--state-dump", str(dump)], cwd=folder,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             while not dump.exists():
@@ -175,14 +179,16 @@ def run(args):
         print(f"round {k + 1}: bare {bare[-1]:.1f} fps, viewer {fps:.1f} fps ({factor:.2f}x real time), "
               f"paused {paused[-1]:.1f} fps", flush=True)
     first = first_frame(scene, size)
-    print(f"\n{scene.name}, {size[0]}x{size[1]}, cap {args.fps:g} fps, {args.frames} frames, {args.rounds} rounds, "
-          f"arch=cpu, {os.cpu_count()} CPUs, DISPLAY={os.environ['DISPLAY']} (medians)")
+    print(f"\n{scene.name}, {size[0]}x{size[1]}, cap {args.fps:g} fps, {args.frames} frames, "
+          f"{args.rounds} rounds, arch=cpu, {os.cpu_count()} CPUs, DISPLAY={os.environ['DISPLAY']} (medians)")
     print(f"{'run':<28}{'fps':>8}{'x bare':>8}")
     print(f"{'bare GGUI window + panel':<28}{statistics.median(bare):8.1f}{1.0:8.2f}")
     for label, rows in (("viewer, simulating", live), ("viewer, paused", paused)):
-        print(f"{label:<28}{statistics.median(rows):8.1f}{statistics.median(a / b for a, b in zip(rows, bare)):8.2f}")
+        ratio = statistics.median(a / b for a, b in zip(rows, bare))
+        print(f"{label:<28}{statistics.median(rows):8.1f}{ratio:8.2f}")
+    substeps = round(1 / (args.fps * sandbox.Simulation(scene).dt))
     print(f"viewer real-time factor: {statistics.median(realtime):.2f}x "
-          f"(simulated seconds per second; {round(1 / (args.fps * sandbox.Simulation(scene).dt))} substeps a frame)")
+          f"(simulated seconds per second; {substeps} substeps a frame)")
     print(f"first frame of 'cloth-sandbox view' (warm cache): {first:.2f} s")
     print("\nviewer stages, ms a frame (medians):")
     for stage in stages[0]:

@@ -255,8 +255,8 @@ def test_mesh_update_is_one_kernel_that_matches_the_state():
         points, _, triangles = obstacle_mesh(obstacle, extent)
         pose = obstacle.state_at(sim.time)
         count = triangles.size
-        np.testing.assert_allclose(corners[:count], pose.center + points[triangles.reshape(-1)] @ pose.rotation.T,
-                                   atol=1e-5)
+        posed = pose.center + points[triangles.reshape(-1)] @ pose.rotation.T
+        np.testing.assert_allclose(corners[:count], posed, atol=1e-5)
         corners = corners[count:]
     assert sim.obstacles[0].moving and sim.time > 0.1
     assert renderer.n_pinned == 2
@@ -407,6 +407,7 @@ def test_full_disk_is_a_clear_output_error(scene, tmp_path, mode):
         assert "Broken pipe" not in result.stderr and "Exception ignored" not in result.stderr
         assert "Traceback" not in result.stderr
         files = [p for p in disk.rglob("*") if p.is_file()]
-        assert all(p.stat().st_size > 0 and p.name.startswith("frame_") for p in files)  # no partial, no empty PNG
+        # no partial file, no empty PNG
+        assert all(p.stat().st_size > 0 and p.name.startswith("frame_") for p in files)
     finally:
         subprocess.run(["umount", str(disk)], check=True)

@@ -202,4 +202,4 @@ def test_pause_step_reset_integrator_and_drag(viewer):
     viewer.xdotool("key", "Escape")
     out, err = viewer.proc.communicate(timeout=30)
     assert viewer.proc.returncode == 0
-    assert "compiling kernels…" in err.decode() and b"compiling" not in out  # on stderr, before the first frame
+    assert "compiling kernels…" in err.decode() and b"compiling" not in out  # on stderr

@@ -296,6 +296,6 @@ def _rgb8(src: ti.types.ndarray(dtype=ti.f32, ndim=3), dst: ti.types.ndarray(dty
 
 
 def image_into(buffer: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """:func:`~sandbox.viewer.video.image_from_buffer` written into ``out`` (``height x width x 3`` uint8) by one kernel."""
+    """:func:`~sandbox.viewer.video.image_from_buffer` written into ``out`` (``h x w x 3`` uint8), one kernel."""
     _rgb8(buffer, out)
     return out

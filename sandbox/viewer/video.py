@@ -108,7 +108,8 @@ def check_output(path: str | Path, follow_symlinks: bool = False) -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write {target}: {exc.strerror}") from None
     if mode is not None and not stat.S_ISREG(mode):
-        raise OutputError(f"cannot write {target}: it is {_kind(mode)}, not a regular file, and is not replaced")
+        raise OutputError(f"cannot write {target}: it is {_kind(mode)}, not a regular file, "
+                          "and is not replaced")
     _check_folder(target.parent, str(target))
     return target
 
@@ -167,8 +168,9 @@ def check_frames_dir(folder: str | Path, overwrite: bool = False, follow_symlink
     _check_folder(folder, f"frames to {folder}")
     entries = [name for name in os.listdir(folder) if not _stale(name)]
     if entries and not overwrite:
-        raise OutputError(f"the frames folder {folder} is not empty ({len(entries)} entries, e.g. {sorted(entries)[0]}); "
-                          f"pass --overwrite to replace its frames, or name an empty or new folder")
+        raise OutputError(f"the frames folder {folder} is not empty ({len(entries)} entries, "
+                          f"e.g. {sorted(entries)[0]}); pass --overwrite to replace its frames, "
+                          f"or name an empty or new folder")
     return folder
 
 
@@ -252,8 +254,8 @@ class _Encoder:
         w, h = size
         rate = Fraction(fps).limit_denominator(1001)
         self.command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", "-loglevel", "error",
-                        "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", str(rate), "-i", "pipe:0",
-                        "-an", *H264_OPTIONS, "-movflags", "+faststart", "-f", "mp4", "-y", str(path)]
+                        "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", str(rate),
+                        "-i", "pipe:0", "-an", *H264_OPTIONS, "-movflags", "+faststart", "-f", "mp4", "-y", str(path)]
         self.log = tempfile.TemporaryFile()
         # its own process group: a Ctrl-C in the terminal reaches the render, which stops ffmpeg itself
         self.proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
@@ -412,7 +414,8 @@ class ViewerVideo:
         n = self.frames_written
         if not n:
             return "no frames were written"
-        return f"the {n} PNG frame{'s' if n != 1 else ''} written so far {'are' if n != 1 else 'is'} kept in {self.frames_dir}"
+        frames = f"{n} PNG frames written so far are" if n != 1 else "1 PNG frame written so far is"
+        return f"the {frames} kept in {self.frames_dir}"
 
     # -- backend protocol ---------------------------------------------------------
 
