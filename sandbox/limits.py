@@ -15,7 +15,7 @@ import dataclasses
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 __all__ = ["Limits", "LIMITS", "available_memory", "scene_counts", "memory_needed", "format_bytes",
            "f32_issues", "memory_issues", "F32_MAX", "F32_TINY"]
@@ -30,23 +30,23 @@ BYTES_PER_PARTICLE, BYTES_PER_SPRING = 800, 256
 BYTES_FIXED = 64 * 2**20
 
 
+def _limit(default, doc: str):
+    return field(default=default, metadata={"doc": doc})
+
+
 @dataclass(frozen=True)
 class Limits:
-    """The bounds on what a scene may ask for.
+    """The bounds on what a scene may ask for; each field's ``metadata["doc"]`` says what it bounds."""
 
-    Attributes:
-        scene_bytes: largest scene file read [bytes] (16 MiB: about 200,000 listed particles with springs).
-        nesting: deepest nesting of lists and mappings (a scene needs about 8).
-        alias_values: most values YAML aliases (``*name``) may expand to in one file.
-        memory: bytes a scene's particles and springs may need; None: the memory available now.
-        substeps_per_frame: most steps of ``dt`` in one frame of video or viewer.
-    """
-
-    scene_bytes: int = 16 * 2**20
-    nesting: int = 64
-    alias_values: int = 100_000
-    memory: int | None = None
-    substeps_per_frame: int = 10_000
+    scene_bytes: int = _limit(16 * 2**20, "the size of a scene file [bytes]; 16 MiB holds about 200,000 "
+                                          "listed particles with their springs")
+    nesting: int = _limit(64, "how deeply lists and mappings nest (a scene needs about 8; libyaml stops "
+                              "at 1000 whatever this says)")
+    alias_values: int = _limit(100_000, "the values YAML aliases (`*name`) may expand to in one file")
+    memory: int | None = _limit(None, "the memory [bytes] the scene's particles and springs may need, "
+                                      "estimated before they are built; default: what the machine has "
+                                      "available at the time")
+    substeps_per_frame: int = _limit(10_000, "steps of dt in one frame of the video or the viewer")
 
     def with_text(self, text: str) -> Limits:
         """A copy with ``"NAME=VALUE"`` applied (``memory=40G``, ``substeps_per_frame=50000``).

@@ -193,7 +193,28 @@ def scene_reference() -> str:
                 f"`{key}`", _type(prop), unit, _default(prop, key in required), _range(prop) or "–",
                 _doc_text(description))) + " |")
         lines.append("")
-    return "\n".join(lines)
+    return "\n".join(lines + _limits_section())
+
+
+def _limits_section() -> list[str]:
+    """The resource limits (:mod:`sandbox.limits`), which bound what any scene may ask for."""
+    import dataclasses
+
+    from .limits import LIMITS, format_bytes
+
+    lines = ["## Limits", "",
+             "What a scene may ask of the machine is bounded, and checked before anything is allocated:",
+             "a scene over a limit is an error with its file, line and key, like any other mistake. With",
+             "`--precision f32` (the default) every number must also fit a 32-bit float. Raise a limit",
+             "with `--limit NAME=VALUE` (`view`, `render` and `validate`; sizes take K, M, G or T), or",
+             "in Python with `load_scene(..., limits=dataclasses.replace(sandbox.limits.LIMITS, NAME=VALUE))`.",
+             "", "| limit | default | what it bounds |", "|---|---|---|"]
+    for f in dataclasses.fields(LIMITS):
+        value = getattr(LIMITS, f.name)
+        shown = ("available memory" if value is None
+                 else format_bytes(value) if f.name == "scene_bytes" else f"{value:,}".replace(",", " "))
+        lines.append(f"| `{f.name}` | {shown} | {_cell(f.metadata['doc'])} |")
+    return lines + [""]
 
 
 if __name__ == "__main__":

@@ -289,6 +289,8 @@ def test_reference_lists_every_key_with_unit_default_and_range():
     assert "| `resolution` | [integer, integer] | – | `[32, 32]` | each >= 2 |" in text
     assert "| `fov` | number | deg | `45` | > 0 and < 180 |" in text
     assert "| `gravity` | [number, number, number] | m/s^2 | `[0, -9.81, 0]` |" in text
+    assert "| `substeps_per_frame` | 10 000 | steps of dt in one frame of the video or the viewer |" in text
+    assert "| `memory` | available memory |" in text and "`--limit NAME=VALUE`" in text
     from sandbox.scene import RelaxationSpec, Scene
 
     for model in [Scene, RelaxationSpec, *Scene.model_json_schema()["$defs"]]:
