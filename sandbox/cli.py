@@ -318,7 +318,8 @@ def _catch_signals() -> dict:
     previous = {}
     for signum in _SIGNALS:
         try:
-            previous[signum] = signal.signal(signum, _raise_signal)
+            if signal.getsignal(signum) is not signal.SIG_IGN:  # nohup, or a background job: keep ignoring
+                previous[signum] = signal.signal(signum, _raise_signal)
         except (ValueError, OSError):  # not the main thread
             pass
     return previous

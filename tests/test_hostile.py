@@ -272,6 +272,17 @@ def test_a_signal_in_start_up_is_a_message_and_its_exit_code(tmp_path, capsys, m
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # put back
 
 
+def test_an_ignored_signal_stays_ignored(tmp_path, monkeypatch):
+    seen = {}
+    monkeypatch.setattr(cli, "_validate", lambda args: seen.setdefault("hup", signal.getsignal(signal.SIGHUP)) and 0)
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)  # as under nohup
+    try:
+        assert cli.main(["validate", str(scene_file(tmp_path, PAIR))]) == 0
+    finally:
+        signal.signal(signal.SIGHUP, previous)
+    assert seen["hup"] is signal.SIG_IGN
+
+
 @pytest.mark.parametrize("signum, code, word", [(signal.SIGTERM, 143, "terminated"),
                                                 (signal.SIGINT, 130, "interrupted")])
 def test_a_signal_while_encoding_cleans_up_and_exits_with_its_code(tmp_path, signum, code, word):
