@@ -180,8 +180,8 @@ def _on_frames(args, scene):
     """The scene with a dt that puts frames at exactly k / fps, within the substeps limit.
 
     A dt that does not divide the frame would play the video (or the viewer) faster or slower than
-    real time, so the step is the nearest not larger than the scene's that does (a frame of several
-    steps, or a step of several frames), and the change is said.
+    real time, so the step becomes the nearest that does (``round(1 / (fps dt))`` substeps per frame,
+    or one step every ``round(fps dt)`` frames), and the change is said.
     """
     from .runner import frame_dt, substeps_per_frame
     from .scene import SceneError, SceneIssue
@@ -190,7 +190,7 @@ def _on_frames(args, scene):
     dt = frame_dt(fps, scene.dt)
     substeps = substeps_per_frame(fps, dt)
     if substeps > limits.substeps_per_frame:
-        raise SceneError([SceneIssue("dt", f"dt = {scene.dt:g} s takes {substeps:,} substeps per frame at {fps:g} "
+        raise SceneError([SceneIssue("dt", f"{scene.dt:g} s takes {substeps:,} substeps per frame at {fps:g} "
                                            f"fps, more than the limit of {limits.substeps_per_frame:,} (limit "
                                            "substeps_per_frame): use a larger dt (--dt) or raise the limit with "
                                            "--limit substeps_per_frame=N")])

@@ -203,7 +203,7 @@ def test_substeps_per_frame_are_limited_before_anything_is_built(tmp_path, capsy
     assert cli.main(["render", str(path), "--set", "dt=1e-12", "-o", str(out), "--quiet"]) == 2
     assert time.perf_counter() - start < 5.0
     err = capsys.readouterr().err
-    assert ("dt = 1e-12 s takes 33,333,333,333 substeps per frame at 30 fps, more than the limit of 10,000 "
+    assert ("dt: 1e-12 s takes 33,333,333,333 substeps per frame at 30 fps, more than the limit of 10,000 "
             "(limit substeps_per_frame)") in err
     assert "--limit substeps_per_frame=N" in err and "Traceback" not in err
     assert not out.exists() and list(tmp_path.iterdir()) == [path]
