@@ -10,8 +10,12 @@ conversion, no encoding. The export runs the real
 into an H.264 file, from opening the window to the renamed MP4; once with the
 simulation and once paused, which is the export's own cost. Rounds alternate
 bare, export, paused export; the figures are medians over rounds, the ratios
-medians of round-by-round ratios. Then one ``cloth-sandbox render`` subprocess
-gives the whole command's time, start-up and compilation included.
+medians of round-by-round ratios: of the whole run ("total", window creation,
+compilation and the encoder's last flush included) and of a frame's median
+wall time after the first step ("ms/frame"). The first step of a new
+simulation compiles (or loads) its kernels and is shown apart. Then one
+``cloth-sandbox render`` subprocess gives the whole command's time, start-up
+and compilation included.
 
     python benchmarks/render_rate.py                     # the cape, 1280x720, 3 rounds of 60 frames
     python benchmarks/render_rate.py --frames 180 --rounds 5 --size 1280x720 [SCENE]
@@ -102,45 +106,53 @@ class StaticPicture:
             scene.particles(self.pinned, radius=self.radius, color=PIN_COLOUR, index_count=self.n_pinned)
 
 
-def bare_loop(picture: StaticPicture, size, frames: int) -> float:
+def bare_loop(picture: StaticPicture, size, frames: int) -> dict:
     """Seconds for a GGUI window to draw and read back ``frames`` frames (window creation included)."""
     start = time.perf_counter()
     window = _window("bare", size, show=False)
     canvas, scene, camera = window.get_canvas(), window.get_scene(), ti.ui.Camera()
+    marks = []
     for _ in range(frames + 1):  # one more, as the export throws its first frame away
         picture.draw(scene, camera)
         canvas.set_background_color(BACKGROUND)
         canvas.scene(scene)
         window.get_image_buffer_as_numpy()
+        marks.append(time.perf_counter())
     window.destroy()
-    return time.perf_counter() - start
+    return {"total": time.perf_counter() - start, "frame": float(np.median(np.diff(marks[1:]))), "first step": 0.0}
 
 
 class TimedRunner(Runner):
-    """Books the simulation's share of a frame to the video's clock."""
+    """Marks each frame and books the simulation's share of it to the video's clock."""
 
     def advance(self):
+        self.marks.append(time.perf_counter())
         clock = getattr(self.backend, "clock", None)  # (an older exporter has none)
         if clock is not None:
             clock.start()
         super().advance()
         if clock is not None:
             clock.lap("simulation")
+        if len(self.marks) == 1:
+            self.first_step = time.perf_counter() - self.marks[0]
 
 
-def export(scene, size, frames: int, fps: float, paused: bool, out: Path):
-    """Seconds for the exporter (open to renamed file), the stage medians [s], ffmpeg's CPU s a frame."""
+def export(scene, size, frames: int, fps: float, paused: bool, out: Path) -> dict:
+    """The exporter's seconds (open to renamed file; the first step, which compiles the simulation; a frame's
+    median after that), the stage medians [s] and ffmpeg's CPU seconds a frame."""
     sim = sandbox.Simulation(scene)
     video = ViewerVideo(out, size=size, fps=fps, total_frames=frames, quiet=True)
     runner = TimedRunner(sim, video, fps=fps, frames=frames)
-    runner.paused = paused
+    runner.paused, runner.marks, runner.first_step = paused, [], 0.0
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     runner.run()
     seconds = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     ffmpeg = (after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime) / frames
-    return seconds, video.clock.medians() if hasattr(video, "clock") else {}, ffmpeg
+    stages = video.clock.medians() if hasattr(video, "clock") else {}
+    return {"total": seconds, "frame": float(np.median(np.diff(runner.marks[1:]))), "first step": runner.first_step,
+            "stages": stages, "ffmpeg": ffmpeg}
 
 
 def command(scene, size, frames: int, fps: float, out: Path) -> float:
@@ -165,36 +177,38 @@ def main(argv=None):
     picture = StaticPicture(sandbox.Simulation(args.scene))
     bare_loop(picture, size, 2)  # compile GGUI's copy kernels
     rows = {"bare": [], "export": [], "paused": []}
-    stages, ffmpeg = [], []
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "out.mp4"
         export(args.scene, size, 4, args.fps, False, out)  # compile everything once
         for k in range(args.rounds):
             rows["bare"].append(bare_loop(picture, size, args.frames))
-            seconds, medians, cpu = export(args.scene, size, args.frames, args.fps, False, out)
-            rows["export"].append(seconds)
-            stages.append(medians)
-            ffmpeg.append(cpu)
-            rows["paused"].append(export(args.scene, size, args.frames, args.fps, True, out)[0])
-            print(f"round {k + 1}: bare {rows['bare'][-1]:.2f} s, export {seconds:.2f} s, "
-                  f"paused {rows['paused'][-1]:.2f} s", flush=True)
+            rows["export"].append(export(args.scene, size, args.frames, args.fps, False, out))
+            rows["paused"].append(export(args.scene, size, args.frames, args.fps, True, out))
+            print(f"round {k + 1}: " + ", ".join(f"{key} {row[-1]['total']:.2f} s" for key, row in rows.items()),
+                  flush=True)
         whole = None if args.no_command else command(args.scene, size, args.frames, args.fps, out)
     n = args.frames
+
+    def median(key, what):
+        return statistics.median(r[what] for r in rows[key])
+
+    def ratio(key, what):
+        return statistics.median(a[what] / b[what] for a, b in zip(rows[key], rows["bare"]))
+
     print(f"\n{args.scene.name}, {size[0]}x{size[1]}, {n} frames, {args.rounds} rounds, arch=cpu, "
-          f"{os.cpu_count()} CPUs (medians)")
-    print(f"{'run':<34}{'s':>8}{'ms/frame':>10}{'x bare':>8}")
+          f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f} (medians)")
+    print(f"{'run':<36}{'total s':>8}{'x bare':>8}{'1st step s':>11}{'ms/frame':>10}{'x bare':>8}")
     for label, key in (("bare GGUI loop (render + readback)", "bare"), ("export, simulated", "export"),
                        ("export, simulation paused", "paused")):
-        ratios = [a / b for a, b in zip(rows[key], rows["bare"])]
-        med = statistics.median(rows[key])
-        print(f"{label:<34}{med:8.2f}{1e3 * med / n:10.1f}{statistics.median(ratios):8.2f}")
+        print(f"{label:<36}{median(key, 'total'):8.2f}{ratio(key, 'total'):8.2f}{median(key, 'first step'):11.2f}"
+              f"{1e3 * median(key, 'frame'):10.1f}{ratio(key, 'frame'):8.2f}")
     if whole is not None:
-        print(f"{'cloth-sandbox render (process)':<34}{whole:8.2f}{1e3 * whole / n:10.1f}"
-              f"{whole / statistics.median(rows['bare']):8.2f}")
-    print("\nexport stages, ms a frame (medians; encoding runs beside them in ffmpeg):")
+        print(f"{'cloth-sandbox render (the process)':<36}{whole:8.2f}{whole / median('bare', 'total'):8.2f}")
+    stages = [r["stages"] for r in rows["export"]]
+    print("\nexport stages, ms a frame (medians; ffmpeg encodes beside them, in its own process):")
     for stage in stages[0]:
         print(f"  {stage:<20}{1e3 * statistics.median(s[stage] for s in stages):8.2f}")
-    print(f"  {'ffmpeg CPU':<20}{1e3 * statistics.median(ffmpeg):8.2f}")
+    print(f"  {'ffmpeg CPU':<20}{1e3 * median('export', 'ffmpeg'):8.2f}")
 
 
 if __name__ == "__main__":

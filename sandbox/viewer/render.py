@@ -283,16 +283,14 @@ class SceneRenderer:
 
 @ti.kernel
 def _rgb8(src: ti.types.ndarray(dtype=ti.f32, ndim=3), dst: ti.types.ndarray(dtype=ti.u8, ndim=3)):
-    # dst[row, col] = 255 clamp(src[col, h - 1 - row]) + 1/2, rounded down, in 16 x 16 tiles:
-    # the source is column-major and bottom-up, so a plain loop strides through one side
+    # dst[h - 1 - j, col] = 255 clamp(src[col, j]) + 1/2, rounded down; GGUI's image is column-major and
+    # bottom-up. Read in order, each thread fills whole columns of dst: beside a busy ffmpeg (the export)
+    # 10 ms a 1280x720 frame against 15 for 16 x 16 tiles; alone, 4-7 against 3 (numpy: 11-16)
     h, w = dst.shape[0], dst.shape[1]
-    for tile_row, tile_col in ti.ndrange((h + 15) // 16, (w + 15) // 16):
-        for a, b in ti.ndrange(16, 16):
-            col, row = tile_col * 16 + a, tile_row * 16 + b
-            if row < h and col < w:
-                for c in ti.static(range(3)):
-                    value = ti.min(ti.max(src[col, h - 1 - row, c], 0.0), 1.0) * 255.0 + 0.5
-                    dst[row, col, c] = ti.cast(value, ti.u8)
+    for col, j in ti.ndrange(w, h):
+        for c in ti.static(range(3)):
+            value = ti.min(ti.max(src[col, j, c], 0.0), 1.0) * 255.0 + 0.5
+            dst[h - 1 - j, col, c] = ti.cast(value, ti.u8)
 
 
 def image_into(buffer: np.ndarray, out: np.ndarray) -> np.ndarray:
