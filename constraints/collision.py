@@ -27,7 +27,7 @@ affected).
 import numpy as np
 import taichi as ti
 
-from sandbox import Constraint, ForceTerm, register_constraint
+from sandbox import Constraint, ForceTerm, register_constraint, runtime
 from sandbox.obstacles import BOX, CAPSULE, PLANE, SPHERE
 
 __all__ = ["Collision"]
@@ -60,37 +60,33 @@ class Collision(Constraint, ForceTerm):
         self.halves = [[float(c) for c in o.half] for o in obs]
         self.radii = [float(o.radius) for o in obs]
         self.projecting = [bool(o.spec.projection) for o in obs]
-        self.kind = ti.field(ti.i32, m)
-        self.projects = ti.field(ti.i32, m)
         # the pose at t = 0 and, for moving obstacles, their slot in system.kinematics
         self.center0 = ti.Vector.field(3, fp, m)
         kinematics = system.kinematics
         self.slots = [kinematics.index(o.path) if o.moving else -1 for o in obs]
         self.center, self.center_prev = ti.Vector.field(3, fp, m), ti.Vector.field(3, fp, m)
         self.rot, self.rot_prev = ti.Matrix.field(3, 3, fp, m), ti.Matrix.field(3, 3, fp, m)
-        self.axis, self.half = ti.Vector.field(3, fp, m), ti.Vector.field(3, fp, m)
-        self.radius, self.margin = ti.field(fp, m), ti.field(fp, m)
+        self.margin = ti.field(fp, m)
         self.stiffness, self.damping, self.friction = ti.field(fp, m), ti.field(fp, m), ti.field(fp, m)
         self.inv_dt = ti.field(fp, ())
         # per particle and step: total normal push of the projection, and the obstacle touched
         self.push = ti.field(fp, system.n)
         self.contact = ti.field(ti.i32, system.n)
+        if obs and any(o.spec.stiffness > 0 or o.spec.damping > 0 for o in obs):
+            system.force_terms.append(self)
+        runtime.write(self._upload)
+
+    def _upload(self) -> None:
+        obs, f = self.obstacles, self.system.to_float
         if obs:
-            f = system.to_float
-            self.kind.from_numpy(np.array([o.kind for o in obs], dtype=np.int32))
-            self.projects.from_numpy(np.array([o.spec.projection for o in obs], dtype=np.int32))
-            self.axis.from_numpy(f([o.axis for o in obs]))
-            self.half.from_numpy(f([o.half for o in obs]))
-            for field, key in ((self.radius, "radius"), (self.margin, "margin"), (self.stiffness, "stiffness"),
+            for field, key in ((self.margin, "margin"), (self.stiffness, "stiffness"),
                                (self.damping, "damping"), (self.friction, "friction")):
-                field.from_numpy(f([getattr(o, key) if key == "radius" else getattr(o.spec, key) for o in obs]))
+                field.from_numpy(f([getattr(o.spec, key) for o in obs]))
             poses = [o.state_at(0.0) for o in obs]
             self.center0.from_numpy(f([o.center for o in obs]))
             for pair in ((self.center, self.rot), (self.center_prev, self.rot_prev)):
                 pair[0].from_numpy(f([p.center for p in poses]))
                 pair[1].from_numpy(f([p.rotation for p in poses]))
-            if any(o.spec.stiffness > 0 or o.spec.damping > 0 for o in obs):
-                system.force_terms.append(self)
         self.contact.fill(-1)
 
     # -- geometry -------------------------------------------------------------

@@ -25,7 +25,7 @@ import numpy as np
 import taichi as ti
 from pydantic import BaseModel, ConfigDict, Field, Strict
 
-from sandbox import Constraint, register_constraint
+from sandbox import Constraint, register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
 
 __all__ = ["Distance", "DistanceParams", "colour_pairs"]
@@ -130,8 +130,8 @@ class Distance(Constraint):
         self.ends = ti.Vector.field(2, ti.i32, m)
         self.rest = ti.field(system.dtype, m)
         if self.count:
-            self.ends.from_numpy(pairs.astype(np.int32))
-            self.rest.from_numpy(system.to_float(rest))
+            runtime.write(lambda: (self.ends.from_numpy(pairs.astype(np.int32)),
+                                   self.rest.from_numpy(system.to_float(rest))))
         if self.relaxation == "jacobi":
             self._bind_jacobi(system, pairs)
 
@@ -148,10 +148,13 @@ class Distance(Constraint):
         self.adj_start = ti.field(ti.i32, system.n + 1)
         self.adj_pair = ti.field(ti.i32, max(2 * self.count, 1))
         self.adj_sign = ti.field(system.dtype, max(2 * self.count, 1))
-        self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
-        if self.count:
-            self.adj_pair.from_numpy(which[order].astype(np.int32))
-            self.adj_sign.from_numpy(system.to_float(sign[order]))
+
+        def upload():
+            self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
+            if self.count:
+                self.adj_pair.from_numpy(which[order].astype(np.int32))
+                self.adj_sign.from_numpy(system.to_float(sign[order]))
+        runtime.write(upload)
 
     # -- kernels ----------------------------------------------------------------
 

@@ -2,6 +2,7 @@
 
 import taichi as ti
 
+from sandbox import runtime
 from sandbox import Evaluate, Integrator, Once, Update, register_integrator
 
 __all__ = ["Verlet", "VelocityVerlet"]
@@ -38,7 +39,7 @@ class Verlet(Integrator):
         self.reset()
 
     def reset(self) -> None:
-        self.started[None] = 0
+        runtime.write(lambda: self.started.__setitem__(None, 0))
 
     def plan(self) -> list:
         s = self.system

@@ -22,6 +22,8 @@ import math
 import numpy as np
 import taichi as ti
 
+from . import runtime
+
 from .scene import KeyframeMotion, Motion, OrbitMotion, OscillateMotion
 
 __all__ = ["MotionPath", "PinDriver", "rotation_matrix", "pin_groups"]
@@ -175,8 +177,7 @@ class Kinematics:
         # fields, not kernel arguments: vector-typed arguments would freeze their precision at import
         self.rot = ti.Matrix.field(3, 3, dtype, (2, m))
         self.off = ti.Vector.field(3, dtype, (2, m))
-        self.rot.fill(0.0)
-        self.off.fill(0.0)
+        runtime.write(lambda: (self.rot.fill(0.0), self.off.fill(0.0)))
         self._empty = np.zeros((2, 1, 12), dtype=np.float32 if dtype == ti.f32 else np.float64)
 
     def __len__(self) -> int:
@@ -234,10 +235,13 @@ class PinDriver:
         self.x0 = ti.Vector.field(3, system.dtype, m)
         if groups:
             index = np.concatenate([index for index, _ in groups])
-            self.index.from_numpy(index.astype(np.int32))
-            slots = [np.full(len(i), kinematics.index(path)) for i, path in groups]
-            self.slot.from_numpy(np.concatenate(slots).astype(np.int32))
-            self.x0.from_numpy(system.to_float(system.arrays.positions[index]))
+            slots = np.concatenate([np.full(len(i), kinematics.index(path)) for i, path in groups])
+
+            def upload():
+                self.index.from_numpy(index.astype(np.int32))
+                self.slot.from_numpy(slots.astype(np.int32))
+                self.x0.from_numpy(system.to_float(system.arrays.positions[index]))
+            runtime.write(upload)
 
     def __bool__(self) -> bool:
         return bool(self.paths)

@@ -153,6 +153,7 @@ class Runner:
         sim = self.simulation
         sim.system.copy_state(self._safe_x, self._safe_v, sim.system.x, sim.system.v)
         sim.system.time, sim.steps = self._safe_time, self._safe_steps
+        sim.diverged = None  # back on the last finite state
         self.interaction.release()
         sim.integrator.reset()
 

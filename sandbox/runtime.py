@@ -119,3 +119,39 @@ def float_type():
     if _current is None:
         raise RuntimeError("the Taichi runtime is not initialised; call sandbox.init() first")
     return getattr(ti, _current[1])
+
+
+# -- one SNode tree per simulation ------------------------------------------------------
+#
+# Taichi puts the fields declared between two kernel launches into one SNode tree, and a
+# process has at most 512 trees (more segfault). Writing a field (from_numpy, fill, x[i] = ...)
+# is a launch, so code that declares a field, fills it, and declares the next one makes a
+# tree per field. Inside ``batch()`` writes are queued and run at its end, so every field a
+# simulation declares lives in one tree.
+
+_pending: list | None = None
+
+
+@contextlib.contextmanager
+def batch():
+    """Declare first, fill later: :func:`write` calls inside run, in order, when the block ends."""
+    global _pending
+    if _pending is not None:  # nested: the outermost block runs them
+        yield
+        return
+    _pending = []
+    try:
+        yield
+        queued = _pending
+    finally:
+        _pending = None
+    for job in queued:
+        job()
+
+
+def write(job) -> None:
+    """Run ``job`` (a function that writes fields) now, or at the end of the enclosing :func:`batch`."""
+    if _pending is None:
+        job()
+    else:
+        _pending.append(job)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -48,49 +49,58 @@ class Simulation:
             ``vulkan`` or ``metal``.
         precision: ``f32`` or ``f64``.
         integrator: overrides the scene's integrator (an id, a path, a class).
+        fused: compile the step (integrator plan, force terms, constraints, pins) into one
+            kernel per step or frame when every part has a fused form; False runs every part
+            from Python, launching its own kernels (the slow path, which a plugin with only a
+            Python-level ``step`` also takes). Default: :attr:`default_fused`.
 
     Several simulations can coexist when they share arch and precision; asking
     for another arch or precision resets Taichi and retires the older ones.
     """
 
+    #: the ``fused`` of simulations that do not say (the test suite runs its physics both ways)
+    default_fused = True
     #: steps between divergence checks (a reduction kernel, no copy to numpy)
     check_interval = 32
     #: energy growth, relative to the scene's energy scale, that counts as divergence
     energy_growth_limit = 1e4
 
     def __init__(self, scene: Scene | dict | str | Path, arch: str = "cpu", precision: str = "f32",
-                 integrator=None, fused: bool = True):
+                 integrator=None, fused: bool | None = None):
         from . import _INTEGRATORS
 
-        self.scene = load_scene(scene)
+        self.scene = load_scene(scene, precision=precision)
         self.arch, self.precision = arch, precision
         runtime.init(arch, precision)
         self._generation = runtime.generation
         self._registry = _INTEGRATORS
-        #: run built-in parts as one compiled kernel per step or frame (False: every part from Python)
-        self.fused = fused
+        #: run fused parts as one compiled kernel per step or frame (False: every part from Python)
+        self.fused = type(self).default_fused if fused is None else bool(fused)
         self._compiled: CompiledStep | None = None
-        self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
-        #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``state_at(t)`` gives each pose)
-        self.obstacles = obstacles_from_scene(self.scene)
-        groups = pin_groups(self.scene, self.system.arrays)
-        paths = [path for _, path in groups] + [o.path for o in self.obstacles if o.moving]
-        self.system.kinematics = Kinematics(paths, self.system.dtype)
-        self._pins = PinDriver(self.system, groups, self.system.kinematics)
-        self.solver = self._build_solver()
-        #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
-        self.wind = Wind(self.scene.wind)
-        self.system.force_terms.append(self.wind)
+        with runtime.batch():  # every field of the simulation in one SNode tree
+            self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
+            #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``state_at(t)`` gives each pose)
+            self.obstacles = obstacles_from_scene(self.scene)
+            groups = pin_groups(self.scene, self.system.arrays)
+            paths = [path for _, path in groups] + [o.path for o in self.obstacles if o.moving]
+            self.system.kinematics = Kinematics(paths, self.system.dtype)
+            self._pins = PinDriver(self.system, groups, self.system.kinematics)
+            self.solver = self._build_solver()
+            #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
+            self.wind = Wind(self.scene.wind)
+            self.system.force_terms.append(self.wind)
+            if integrator is None:
+                self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
+            else:
+                self._install(integrator, {})
         self.dt = self.scene.dt
         self.steps = 0
+        #: the last :class:`Diverged`, until :meth:`reset` (a diverged simulation refuses to step)
+        self.diverged: Diverged | None = None
         self._energy_scale = self._energy_scale_of(self.system)
         # moving air can bring the cloth up to its speed (and gusts beyond)
         air = self.wind.speed * (1.0 + self.wind.gust) if self.scene.wind is not None else 0.0
         self._energy_scale += 0.5 * float(self.system.arrays.masses.sum()) * air * air
-        if integrator is None:
-            self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
-        else:
-            self._install(integrator, {})
 
     # -- integrators ----------------------------------------------------------
 
@@ -108,7 +118,8 @@ class Simulation:
                 if from_scene:
                     raise SceneError([SceneIssue("integrator", f"bad parameters for '{spec}': {exc}")]) from None
                 raise TypeError(f"bad parameters for integrator '{spec}': {exc}") from None
-        instance.bind(self.system)
+        with runtime.batch():
+            instance.bind(self.system)
         self.integrator = instance
         self._compiled = None
 
@@ -137,6 +148,19 @@ class Simulation:
         """Switch the integrator mid-run; positions, velocities and time are kept."""
         self._check_alive()
         self._install(spec, params)
+
+    @property
+    def dt(self) -> float:
+        """The step [s]; a positive finite number (checked on assignment)."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value) -> None:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise TypeError(f"dt must be a number of seconds, got {value!r}")
+        if not math.isfinite(value) or value <= 0:
+            raise ValueError(f"dt must be a positive finite number of seconds, got {value!r}")
+        self._dt = float(value)
 
     @property
     def integrator_name(self) -> str:
@@ -169,7 +193,14 @@ class Simulation:
                 viewer's mouse).
         """
         self._check_alive()
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+            raise TypeError(f"step() takes a whole number of steps, got {n!r}")
+        if n < 0:
+            raise ValueError(f"step() takes a non-negative number of steps, got {n}")
         n = int(n)
+        if self.diverged is not None:
+            raise Diverged(self.diverged.time, self.diverged.integrator, self.diverged.dt,
+                           f"{self.diverged.reason}; reset() before stepping again")
         if self.runs_fused:
             self._step_fused(n, drag)
         else:
@@ -243,7 +274,8 @@ class Simulation:
             reason = (f"kinetic + spring energy {energy:.3g} J exceeds "
                       f"{self.energy_growth_limit:g} x the scene's energy scale {self._energy_scale:.3g} J")
         if reason:
-            raise Diverged(system.time, self.integrator_name, float(self.dt), reason)
+            self.diverged = Diverged(system.time, self.integrator_name, float(self.dt), reason)
+            raise self.diverged
 
     @staticmethod
     def _energy_scale_of(system) -> float:
@@ -262,6 +294,7 @@ class Simulation:
         self._check_alive()
         self.system.reset()
         self.steps = 0
+        self.diverged = None
         self.integrator.reset()
 
     # -- reading state --------------------------------------------------------

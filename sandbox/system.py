@@ -140,7 +140,8 @@ class ParticleSystem:
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
         self._grid_spring = record.field(shape=(max(len(self.grids), 1), len(GRID_OFFSETS)))
         self._grid_offset = ti.Vector.field(2, ti.i32, len(GRID_OFFSETS))
-        self._grid_offset.from_numpy(np.array([o[:2] for o in GRID_OFFSETS], dtype=np.int32))
+        offsets = np.array([o[:2] for o in GRID_OFFSETS], dtype=np.int32)
+        runtime.write(lambda: self._grid_offset.from_numpy(offsets))
         # the general path: the springs of every other body, and the particles that gather them
         gridded = np.zeros(self.n, dtype=bool)
         on_grid = np.zeros(self.n_springs, dtype=bool)
@@ -157,12 +158,12 @@ class ParticleSystem:
         self.spring_force = ti.Vector.field(3, fp, max(self.n_csr_springs, 1))
         self._loose = ti.field(ti.i32, max(self.n_loose, 1))
         if self.n_loose and not self._all_loose:
-            self._loose.from_numpy(loose.astype(np.int32))
+            runtime.write(lambda: self._loose.from_numpy(loose.astype(np.int32)))
         # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1, each
         # +(s + 1) where p is spring s's first end and -(s + 1) where it is the second
         self.adj_start = ti.field(ti.i32, n + 1)
         self.adj = ti.field(ti.i32, max(2 * self.n_csr_springs, 1))
-        self._upload(arrays)
+        runtime.write(lambda: self._upload(arrays))
 
     # -- runtime parameters -----------------------------------------------------
 
@@ -176,7 +177,7 @@ class ParticleSystem:
         value = tuple(float(g) for g in value)
         if value != getattr(self, "_gravity_value", None):
             self._gravity_value = value
-            self._gravity[None] = value
+            runtime.write(lambda: self._gravity.__setitem__(None, value))
 
     @property
     def drag(self) -> float:
@@ -188,7 +189,7 @@ class ParticleSystem:
         value = float(value)
         if value != getattr(self, "_drag_value", None):
             self._drag_value = value
-            self._drag[None] = value
+            runtime.write(lambda: self._drag.__setitem__(None, value))
 
     # -- set-up ---------------------------------------------------------------
 

@@ -67,7 +67,8 @@ class Wind(ForceTerm):
                   2.0 * math.pi * float(v["gust_frequency"]), 1.0 if self.active else 0.0]
         if packed != getattr(self, "_packed", None):
             object.__setattr__(self, "_packed", packed)
-            self._field.from_numpy(np.asarray(packed, dtype=self._np_type))
+            values = np.asarray(packed, dtype=self._np_type)
+            runtime.write(lambda: self._field.from_numpy(values))
 
     @property
     def active(self) -> bool:

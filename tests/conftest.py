@@ -16,3 +16,10 @@ def pytest_generate_tests(metafunc):
     # parametrise over the registry, so a new integrator is tested the moment it is registered
     if "integrator" in metafunc.fixturenames:
         metafunc.parametrize("integrator", sandbox.integrators())
+
+
+@pytest.fixture(params=["fused", "python"])
+def step_path(request, monkeypatch):
+    """Run a test on the compiled step and on the Python-level slow path."""
+    monkeypatch.setattr(sandbox.Simulation, "default_fused", request.param == "fused")
+    return request.param

@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 
 import sandbox
+
+# every physics test runs on the compiled step and on the Python-level slow path
+pytestmark = pytest.mark.usefixtures("step_path")
 from sandbox.motion import MotionPath, rotation_matrix
 from sandbox.scene import load_scene
 

@@ -7,6 +7,9 @@ import pytest
 import taichi as ti
 
 import sandbox
+
+# every physics test runs on the compiled step and on the Python-level slow path
+pytestmark = pytest.mark.usefixtures("step_path")
 from sandbox.testing import (
     OSCILLATOR_REST_LENGTH,
     energy_extremes,

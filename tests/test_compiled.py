@@ -1,0 +1,142 @@
+"""The compiled step against the Python-level path, and the grid force path against the general one."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sandbox
+from sandbox.build import build_arrays
+from sandbox.system import ParticleSystem
+
+
+def small_cloth(model="strain", nx=5, ny=4):
+    springs = {family: {"ks": 40.0 + 7.0 * k, "kd": 0.3 + 0.1 * k, "model": model}
+               for k, family in enumerate(("structural", "shear", "bending"))}
+    return {"dt": 1e-3, "gravity": [0.0, -9.81, 0.0], "drag": 0.05,
+            "bodies": [{"type": "cloth", "size": [0.8, 0.6], "resolution": [nx, ny], "mass": 0.3,
+                        "position": [0.0, 1.0, 0.0], "springs": springs, "pins": ["top_left"]}]}
+
+
+def perturbed(system, seed=3):
+    rng = np.random.default_rng(seed)
+    x = system.arrays.positions + rng.normal(scale=0.02, size=(system.n, 3))
+    v = rng.normal(scale=0.5, size=(system.n, 3))
+    system.x.from_numpy(x)
+    system.v.from_numpy(v)
+    return x, v
+
+
+def example_accelerations(x, v, nx, ny, quad, spring_y, dashpot, mass, pinned, gravity):
+    """Taichi's mass_spring_3d_ggui.py force, particle by particle, in numpy (no drag: it is a factor there)."""
+    a = np.zeros_like(x)
+    index = lambda i, j: j * nx + i
+    offsets = [(i, j) for i in range(-2, 3) for j in range(-2, 3) if (i, j) != (0, 0) and abs(i) + abs(j) <= 2]
+    for j in range(ny):
+        for i in range(nx):
+            p = index(i, j)
+            if pinned[p]:
+                continue
+            force = np.zeros(3)
+            for di, dj in offsets:
+                if 0 <= i + di < nx and 0 <= j + dj < ny:
+                    q = index(i + di, j + dj)
+                    x_ij, v_ij = x[p] - x[q], v[p] - v[q]
+                    d = x_ij / np.linalg.norm(x_ij)
+                    original = quad * np.hypot(di, dj)
+                    force += -spring_y * d * (np.linalg.norm(x_ij) / original - 1)   # spring
+                    force += -np.dot(v_ij, d) * d * dashpot * quad                   # dashpot
+            a[p] = force / mass + gravity
+    return a
+
+
+def test_grid_path_equals_general_path_and_the_taichi_example():
+    sandbox.init("cpu", "f64")
+    scene = sandbox.load_scene(small_cloth())
+    arrays = build_arrays(scene)
+    results = []
+    for grid in (True, False):
+        system = ParticleSystem(arrays, scene.gravity, 0.0, grid=grid)
+        assert bool(system.grids) == grid
+        x, v = perturbed(system)
+        system.eval_acceleration(system.x, system.v, system.a)
+        results.append(system.a.to_numpy())
+    np.testing.assert_allclose(results[0], results[1], rtol=1e-12, atol=1e-12)
+    assert np.abs(results[0]).max() > 10.0   # the perturbation does stretch the springs
+
+    # the example's cloth: one Young-like modulus for every spring (strain model) and a dashpot
+    spring_y, dashpot, quad = 40.0, 2.0, 0.2
+    springs = {f: {"ks": spring_y, "kd": dashpot * quad, "model": "strain"} for f in ("structural", "shear", "bending")}
+    cloth = small_cloth(nx=5, ny=5)
+    cloth["bodies"][0].update(size=[4 * quad, 4 * quad], springs=springs)
+    scene = sandbox.load_scene(cloth)
+    system = ParticleSystem(build_arrays(scene), scene.gravity, 0.0)
+    x, v = perturbed(system, seed=5)
+    system.eval_acceleration(system.x, system.v, system.a)
+    mass = 0.3 / 25
+    expected = example_accelerations(x, v, 5, 5, quad, spring_y, dashpot, mass, system.arrays.pinned,
+                                     np.array(scene.gravity))
+    np.testing.assert_allclose(system.a.to_numpy(), expected, rtol=1e-10, atol=1e-10)
+
+
+CAPE = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
+
+
+def cape(**kwargs):
+    sim = sandbox.Simulation(CAPE, precision="f64", **kwargs)
+    sim.check_interval = 10 ** 9
+    return sim
+
+
+@pytest.mark.parametrize("method", ["verlet"])
+def test_compiled_frame_and_step_modes_match_the_python_path_on_the_cape(method):
+    # pins on an orbit, a moving capsule and the ground, distance constraints, wind gusts, drag
+    runs = {}
+    for mode in ("python", "frame", "step"):
+        sim = cape(integrator=method, fused=mode != "python")
+        if mode == "step":
+            sim.system.serial_forces = False   # parallel loops, a launch per step and per pass
+        sim.step(90)
+        assert sim.runs_fused == (mode != "python")
+        if mode != "python":
+            assert sim._compiled.frame_mode == (mode == "frame")
+        runs[mode] = (sim.positions(), sim.velocities(), sim.time, sim.constraint_iterations)
+    x, v, t, used = runs["python"]
+    assert np.ptp(x, axis=0).max() > 0.5 and np.abs(v).max() > 0.5   # the cape moved
+    for mode in ("frame", "step"):
+        np.testing.assert_allclose(runs[mode][0], x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(runs[mode][1], v, rtol=0, atol=1e-6)
+        assert runs[mode][2] == t and runs[mode][3] == used == 6
+
+
+@pytest.mark.parametrize("fused", [True, False])
+def test_a_dragged_particle_follows_the_hand_on_both_paths(fused):
+    sim = sandbox.Simulation(small_cloth(), precision="f64", fused=fused)
+    p = 7
+    runner_start = sim.positions()[p]
+    sim.system.inv_mass[p] = 0.0      # held, as Interaction.grab does
+    goal = runner_start + np.array([0.1, 0.05, 0.2])
+    sim.step(10, drag=(p, runner_start, goal))
+    np.testing.assert_allclose(sim.positions()[p], goal, atol=1e-12)
+    np.testing.assert_allclose(sim.velocities()[p], (goal - runner_start) / (10 * sim.dt), atol=1e-9)
+    assert sim.runs_fused == fused
+
+
+def test_step_checks_its_argument_and_a_diverged_simulation_refuses_to_step():
+    sim = sandbox.Simulation(small_cloth(), precision="f64")
+    for bad, error in ((2.5, TypeError), ("3", TypeError), (True, TypeError), (-1, ValueError)):
+        with pytest.raises(error):
+            sim.step(bad)
+    sim.step(np.int64(2))
+    for bad in (0.0, -1e-3, float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            sim.dt = bad
+    sim.system.scale_springs(1e9, 0.0)   # far past the stability limit
+    with pytest.raises(sandbox.Diverged):
+        sim.step(2000)
+    with pytest.raises(sandbox.Diverged, match="reset"):
+        sim.step(1)
+    sim.reset()
+    sim.system.scale_springs(1.0, 1.0)
+    sim.step(5)
+    assert sim.system.state_is_finite()
