@@ -79,15 +79,30 @@ class Collision(Constraint, ForceTerm):
     def _upload(self) -> None:
         obs, f = self.obstacles, self.system.to_float
         if obs:
-            for field, key in ((self.margin, "margin"), (self.stiffness, "stiffness"),
-                               (self.damping, "damping"), (self.friction, "friction")):
-                field.from_numpy(f([getattr(o.spec, key) for o in obs]))
             poses = [o.state_at(0.0) for o in obs]
-            self.center0.from_numpy(f([o.center for o in obs]))
-            for pair in ((self.center, self.rot), (self.center_prev, self.rot_prev)):
-                pair[0].from_numpy(f([p.center for p in poses]))
-                pair[1].from_numpy(f([p.rotation for p in poses]))
-        self.contact.fill(-1)
+            # per obstacle: margin, stiffness, damping, friction, centre at t = 0, pose (centre, rotation)
+            table = np.array([[o.spec.margin, o.spec.stiffness, o.spec.damping, o.spec.friction, *o.center,
+                               *pose.center, *np.asarray(pose.rotation).ravel()] for o, pose in zip(obs, poses)])
+            self._load(f(table))
+        self._clear_contacts()
+
+    @ti.kernel
+    def _load(self, table: ti.types.ndarray()):
+        for o in range(table.shape[0]):
+            self.margin[o], self.stiffness[o] = table[o, 0], table[o, 1]
+            self.damping[o], self.friction[o] = table[o, 2], table[o, 3]
+            for i in ti.static(range(3)):
+                self.center0[o][i] = table[o, 4 + i]
+                self.center[o][i] = table[o, 7 + i]
+                self.center_prev[o][i] = table[o, 7 + i]
+                for j in ti.static(range(3)):
+                    self.rot[o][i, j] = table[o, 10 + 3 * i + j]
+                    self.rot_prev[o][i, j] = table[o, 10 + 3 * i + j]
+
+    @ti.kernel
+    def _clear_contacts(self):
+        for p in range(self.system.n):
+            self.contact[p] = -1
 
     # -- geometry -------------------------------------------------------------
 

@@ -130,8 +130,8 @@ class Distance(Constraint):
         self.ends = ti.Vector.field(2, ti.i32, m)
         self.rest = ti.field(system.dtype, m)
         if self.count:
-            runtime.write(lambda: (self.ends.from_numpy(pairs.astype(np.int32)),
-                                   self.rest.from_numpy(system.to_float(rest))))
+            ends, lengths = pairs.astype(np.int32), system.to_float(rest)
+            runtime.write(lambda: self._load(ends, lengths))
         if self.relaxation == "jacobi":
             self._bind_jacobi(system, pairs)
 
@@ -149,12 +149,23 @@ class Distance(Constraint):
         self.adj_pair = ti.field(ti.i32, max(2 * self.count, 1))
         self.adj_sign = ti.field(system.dtype, max(2 * self.count, 1))
 
-        def upload():
-            self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
-            if self.count:
-                self.adj_pair.from_numpy(which[order].astype(np.int32))
-                self.adj_sign.from_numpy(system.to_float(sign[order]))
-        runtime.write(upload)
+        starts = np.cumsum(start).astype(np.int32)
+        entries = np.stack([which[order], sign[order]], axis=1).astype(np.int32).reshape(-1, 2)
+        runtime.write(lambda: self._load_jacobi(starts, entries))
+
+    @ti.kernel
+    def _load(self, ends: ti.types.ndarray(), lengths: ti.types.ndarray()):
+        for k in range(ends.shape[0]):
+            self.ends[k] = ti.Vector([ends[k, 0], ends[k, 1]])
+            self.rest[k] = lengths[k]
+
+    @ti.kernel
+    def _load_jacobi(self, starts: ti.types.ndarray(), entries: ti.types.ndarray()):
+        for p in range(starts.shape[0]):
+            self.adj_start[p] = starts[p]
+        for e in range(entries.shape[0]):
+            self.adj_pair[e] = entries[e, 0]
+            self.adj_sign[e] = entries[e, 1]
 
     # -- kernels ----------------------------------------------------------------
 

@@ -177,7 +177,6 @@ class Kinematics:
         # fields, not kernel arguments: vector-typed arguments would freeze their precision at import
         self.rot = ti.Matrix.field(3, 3, dtype, (2, m))
         self.off = ti.Vector.field(3, dtype, (2, m))
-        runtime.write(lambda: (self.rot.fill(0.0), self.off.fill(0.0)))
         self._empty = np.zeros((2, 1, 12), dtype=np.float32 if dtype == ti.f32 else np.float64)
 
     def __len__(self) -> int:
@@ -237,14 +236,19 @@ class PinDriver:
             index = np.concatenate([index for index, _ in groups])
             slots = np.concatenate([np.full(len(i), kinematics.index(path)) for i, path in groups])
 
-            def upload():
-                self.index.from_numpy(index.astype(np.int32))
-                self.slot.from_numpy(slots.astype(np.int32))
-                self.x0.from_numpy(system.to_float(system.arrays.positions[index]))
-            runtime.write(upload)
+            ints = np.stack([index, slots], axis=1).astype(np.int32)
+            points = system.to_float(system.arrays.positions[index])
+            runtime.write(lambda: self._load(ints, points))
 
     def __bool__(self) -> bool:
         return bool(self.paths)
+
+    @ti.kernel
+    def _load(self, ints: ti.types.ndarray(), points: ti.types.ndarray()):
+        for k in range(ints.shape[0]):
+            self.index[k], self.slot[k] = ints[k, 0], ints[k, 1]
+            for c in ti.static(range(3)):
+                self.x0[k][c] = points[k, c]
 
     @ti.func
     def _at(self, k, end):

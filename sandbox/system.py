@@ -30,6 +30,9 @@ SERIAL_PARTICLES = 65536
 #: up to this many particles, the force passes run serially on the CPU (and a frame is one kernel)
 SERIAL_FORCE_PARTICLES = 4096
 
+# what ParticleSystem._upload fills
+STATE, SPRINGS, TOPOLOGY = 1, 2, 4
+
 #: the grid path's stencil: (column offset, row offset, spring family) of a particle's neighbours
 GRID_OFFSETS = ((1, 0, STRUCTURAL), (-1, 0, STRUCTURAL), (0, 1, STRUCTURAL), (0, -1, STRUCTURAL),
                 (1, 1, SHEAR), (-1, -1, SHEAR), (-1, 1, SHEAR), (1, -1, SHEAR),
@@ -131,17 +134,14 @@ class ParticleSystem:
         record = ti.types.struct(i=ti.i32, j=ti.i32, rest=fp, ks=fp, kd=fp, k_scale=fp)
         self.springs = record.field(shape=s)
         self.rest_length, self.ks, self.kd = self.springs.rest, self.springs.ks, self.springs.kd
-        self._gravity = ti.Vector.field(3, fp, ())
-        self._drag = ti.field(fp, ())
-        self.gravity, self.drag = gravity, drag
+        self._env = ti.field(fp, 4)  # gravity x, y, z [m/s^2] and drag [N s/m]: runtime values
+        self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
+        runtime.write(self._set_env)
         self._sum3 = ti.Vector.field(3, fp, ())
 
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
         self._grid_spring = record.field(shape=(max(len(self.grids), 1), len(GRID_OFFSETS)))
-        self._grid_offset = ti.Vector.field(2, ti.i32, len(GRID_OFFSETS))
-        offsets = np.array([o[:2] for o in GRID_OFFSETS], dtype=np.int32)
-        runtime.write(lambda: self._grid_offset.from_numpy(offsets))
         # the general path: the springs of every other body, and the particles that gather them
         gridded = np.zeros(self.n, dtype=bool)
         on_grid = np.zeros(self.n_springs, dtype=bool)
@@ -157,13 +157,13 @@ class ParticleSystem:
             shape=max(self.n_csr_springs, 1))
         self.spring_force = ti.Vector.field(3, fp, max(self.n_csr_springs, 1))
         self._loose = ti.field(ti.i32, max(self.n_loose, 1))
-        if self.n_loose and not self._all_loose:
-            runtime.write(lambda: self._loose.from_numpy(loose.astype(np.int32)))
+        self._loose_index = loose
         # CSR adjacency: particle p owns entries adj_start[p] .. adj_start[p + 1] - 1, each
         # +(s + 1) where p is spring s's first end and -(s + 1) where it is the second
         self.adj_start = ti.field(ti.i32, n + 1)
         self.adj = ti.field(ti.i32, max(2 * self.n_csr_springs, 1))
-        runtime.write(lambda: self._upload(arrays))
+        self._scales = (1.0, 1.0)
+        runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
 
     # -- runtime parameters -----------------------------------------------------
 
@@ -177,7 +177,7 @@ class ParticleSystem:
         value = tuple(float(g) for g in value)
         if value != getattr(self, "_gravity_value", None):
             self._gravity_value = value
-            runtime.write(lambda: self._gravity.__setitem__(None, value))
+            runtime.write(self._set_env)
 
     @property
     def drag(self) -> float:
@@ -189,7 +189,7 @@ class ParticleSystem:
         value = float(value)
         if value != getattr(self, "_drag_value", None):
             self._drag_value = value
-            runtime.write(lambda: self._drag.__setitem__(None, value))
+            runtime.write(self._set_env)
 
     # -- set-up ---------------------------------------------------------------
 
@@ -197,43 +197,28 @@ class ParticleSystem:
         """``array`` as numpy floats of this system's precision (for ``from_numpy``)."""
         return np.ascontiguousarray(array, dtype=np.float32 if self.dtype == ti.f32 else np.float64)
 
-    def _upload(self, arrays: SystemArrays):
-        fp = self.to_float
-        self.x.from_numpy(fp(arrays.positions))
-        self.v.from_numpy(fp(np.where(arrays.pinned[:, None], 0.0, arrays.velocities)))
-        self.mass.from_numpy(fp(arrays.masses))
-        self.inv_mass.from_numpy(fp(np.where(arrays.pinned, 0.0, 1.0 / arrays.masses)))
-        if self.n_springs:
-            self.springs.i.from_numpy(arrays.springs[:, 0].copy())
-            self.springs.j.from_numpy(arrays.springs[:, 1].copy())
-            self.rest_length.from_numpy(fp(arrays.rest_lengths))
-            self.springs.k_scale.from_numpy(fp(np.where(arrays.strain, 1.0 / arrays.rest_lengths, 1.0)))
-        if self.n_csr_springs and self._csr is not self.springs:
-            sub = self._csr_index
-            self._csr.i.from_numpy(arrays.springs[sub, 0].copy())
-            self._csr.j.from_numpy(arrays.springs[sub, 1].copy())
-            self._csr.rest.from_numpy(fp(arrays.rest_lengths[sub]))
-            self._csr.k_scale.from_numpy(fp(np.where(arrays.strain[sub], 1.0 / arrays.rest_lengths[sub], 1.0)))
-        self.scale_springs(1.0, 1.0)
-        if self.n_csr_springs:
-            ends = arrays.springs[self._csr_index]
-            count = len(ends)
-            owner = np.concatenate([ends[:, 0], ends[:, 1]])
-            spring = np.concatenate([np.arange(count)] * 2)
-            signed = np.concatenate([np.arange(1, count + 1), -np.arange(1, count + 1)])
-            order = np.lexsort((spring, owner))
-            start = np.zeros(self.n + 1, dtype=np.int32)
-            np.add.at(start, owner + 1, 1)
-            self.adj_start.from_numpy(np.cumsum(start).astype(np.int32))
-            self.adj.from_numpy(signed[order].astype(np.int32))
-        else:
-            self.adj_start.fill(0)
+    def _set_env(self) -> None:
+        self._load_env(*self._gravity_value, self._drag_value)
 
-    def _grid_table(self, ks_scale: float, kd_scale: float) -> dict[str, np.ndarray]:
-        """The stencil springs of every cloth: rest length, ks, kd, k_scale per offset."""
-        arrays, shape = self.arrays, (max(len(self.grids), 1), len(GRID_OFFSETS))
-        table = {key: np.zeros(shape) for key in ("rest", "ks", "kd", "k_scale")}
-        table["k_scale"][:] = 1.0
+    @ti.kernel
+    def _load_env(self, gx: float, gy: float, gz: float, drag: float):
+        self._env[0], self._env[1], self._env[2], self._env[3] = gx, gy, gz, drag
+
+    def _spring_table(self, index=None) -> tuple[np.ndarray, np.ndarray]:
+        """Ends ``(S, 2)`` and ``(rest, ks, kd, k_scale)`` ``(S, 4)`` of the springs (a subset by ``index``)."""
+        a = self.arrays
+        index = slice(None) if index is None else index
+        fks, fkd = self._scales
+        rest = a.rest_lengths[index]
+        values = np.stack([rest, a.ks[index] * fks, a.kd[index] * fkd,
+                           np.where(a.strain[index], 1.0 / np.where(rest > 0, rest, 1.0), 1.0)], axis=1)
+        return a.springs[index].astype(np.int32).reshape(-1, 2), values
+
+    def _grid_table(self) -> np.ndarray:
+        """The stencil springs of every cloth: ``(cloths, 12, 4)`` of rest length, ks, kd, k_scale."""
+        arrays, (fks, fkd) = self.arrays, self._scales
+        table = np.zeros((max(len(self.grids), 1), len(GRID_OFFSETS), 4))
+        table[:, :, 3] = 1.0
         for g, body in enumerate(self.grids):
             nx, ny = body.grid
             first, springs = body.first_particle, slice(body.first_spring, body.first_spring + body.spring_count)
@@ -247,31 +232,87 @@ class ParticleSystem:
                     continue  # too small a grid for this family
                 k = springs.start + members[0]  # a family shares its parameters across the cloth
                 rest = float(np.linalg.norm(di * across + dj * down))
-                table["rest"][g, o] = rest
-                table["ks"][g, o] = arrays.ks[k] * ks_scale
-                table["kd"][g, o] = arrays.kd[k] * kd_scale
-                table["k_scale"][g, o] = 1.0 / rest if arrays.strain[k] else 1.0
+                table[g, o] = (rest, arrays.ks[k] * fks, arrays.kd[k] * fkd, 1.0 / rest if arrays.strain[k] else 1.0)
         return table
+
+    def _upload(self, what: int) -> None:
+        """Fill the fields from :attr:`arrays` (``what``: STATE, SPRINGS, TOPOLOGY bits) in one kernel."""
+        a, fp, none_f, none_i = self.arrays, self.to_float, np.zeros((1, 4)), np.zeros((1, 2), np.int32)
+        state = fp(np.concatenate([a.positions, np.where(a.pinned[:, None], 0.0, a.velocities),
+                                   a.masses[:, None], np.where(a.pinned, 0.0, 1.0 / a.masses)[:, None]], axis=1))
+        ends, values = self._spring_table() if self.n_springs else (none_i, none_f)
+        csr_ends, csr_values = (self._spring_table(self._csr_index) if self.n_csr_springs else (none_i, none_f))
+        # CSR adjacency of the general path's springs
+        count = len(self._csr_index)
+        owner = np.concatenate([csr_ends[:count, 0], csr_ends[:count, 1]])
+        spring = np.concatenate([np.arange(count)] * 2)
+        signed = np.concatenate([np.arange(1, count + 1), -np.arange(1, count + 1)])
+        order = np.lexsort((spring, owner))
+        start = np.zeros(self.n + 1, dtype=np.int64)
+        np.add.at(start, owner + 1, 1)
+        topology = np.zeros((self.n + 1 + max(2 * count, 1) + max(self.n_loose, 1), 1), dtype=np.int32)
+        topology[:self.n + 1, 0] = np.cumsum(start)
+        topology[self.n + 1:self.n + 1 + 2 * count, 0] = signed[order]
+        base = self.n + 1 + max(2 * count, 1)
+        topology[base:base + self.n_loose, 0] = self._loose_index
+        grid = fp(self._grid_table().reshape(-1, 4))
+        self._load(what, state, ends, fp(values), csr_ends, fp(csr_values), topology, grid,
+                   self._csr is not self.springs)
+
+    @ti.kernel
+    def _load(self, what: ti.i32, state: ti.types.ndarray(), ends: ti.types.ndarray(), values: ti.types.ndarray(),
+              csr_ends: ti.types.ndarray(), csr_values: ti.types.ndarray(), topology: ti.types.ndarray(),
+              grid: ti.types.ndarray(), separate_csr: ti.i32):
+        # one launch (and one compilation) for every field of the system
+        if what & STATE:
+            for p in range(self.n):
+                for c in ti.static(range(3)):
+                    self.x[p][c] = state[p, c]
+                    self.v[p][c] = state[p, 3 + c]
+                self.mass[p] = state[p, 6]
+                self.inv_mass[p] = state[p, 7]
+        if what & SPRINGS:
+            for s in range(self.n_springs):
+                self.springs[s].rest = values[s, 0]
+                self.springs[s].ks = values[s, 1]
+                self.springs[s].kd = values[s, 2]
+                self.springs[s].k_scale = values[s, 3]
+            if separate_csr:
+                for s in range(self.n_csr_springs):
+                    self._csr[s].rest = csr_values[s, 0]
+                    self._csr[s].ks = csr_values[s, 1]
+                    self._csr[s].kd = csr_values[s, 2]
+                    self._csr[s].k_scale = csr_values[s, 3]
+            for k in range(grid.shape[0]):
+                g, o = k // ti.static(len(GRID_OFFSETS)), k % ti.static(len(GRID_OFFSETS))
+                self._grid_spring[g, o].rest = grid[k, 0]
+                self._grid_spring[g, o].ks = grid[k, 1]
+                self._grid_spring[g, o].kd = grid[k, 2]
+                self._grid_spring[g, o].k_scale = grid[k, 3]
+        if what & TOPOLOGY:
+            for s in range(self.n_springs):
+                self.springs[s].i = ends[s, 0]
+                self.springs[s].j = ends[s, 1]
+            if separate_csr:
+                for s in range(self.n_csr_springs):
+                    self._csr[s].i = csr_ends[s, 0]
+                    self._csr[s].j = csr_ends[s, 1]
+            for p in range(self.n + 1):
+                self.adj_start[p] = topology[p, 0]
+            for e in range(2 * self.n_csr_springs):
+                self.adj[e] = topology[self.n + 1 + e, 0]
+            base = self.n + 1 + ti.max(2 * self.n_csr_springs, 1)
+            for k in range(self.n_loose):
+                self._loose[k] = topology[base + k, 0]
 
     def scale_springs(self, ks_scale: float = 1.0, kd_scale: float = 1.0) -> None:
         """Every spring's stiffness and damping set to its scene value times these factors."""
-        fp, arrays = self.to_float, self.arrays
-        if self.n_springs:
-            self.ks.from_numpy(fp(arrays.ks * ks_scale))
-            self.kd.from_numpy(fp(arrays.kd * kd_scale))
-        if self.n_csr_springs and self._csr is not self.springs:
-            self._csr.ks.from_numpy(fp(arrays.ks[self._csr_index] * ks_scale))
-            self._csr.kd.from_numpy(fp(arrays.kd[self._csr_index] * kd_scale))
-        if self.grids:
-            table = self._grid_table(ks_scale, kd_scale)
-            for key, values in table.items():
-                getattr(self._grid_spring, key).from_numpy(fp(values))
+        self._scales = (float(ks_scale), float(kd_scale))
+        runtime.write(lambda: self._upload(SPRINGS))
 
     def reset(self):
         """Back to the initial state of the scene (positions, velocities, pins)."""
-        self.x.from_numpy(self.to_float(self.arrays.positions))
-        self.v.from_numpy(self.to_float(np.where(self.arrays.pinned[:, None], 0.0, self.arrays.velocities)))
-        self.inv_mass.from_numpy(self.to_float(np.where(self.arrays.pinned, 0.0, 1.0 / self.arrays.masses)))
+        self._upload(STATE)
         self.time = 0.0
 
     # -- forces ---------------------------------------------------------------
@@ -296,7 +337,7 @@ class ParticleSystem:
         acc = ti.Vector.zero(self.dtype, 3)
         w = self.inv_mass[p]
         if w > 0:
-            acc = (f - self._drag[None] * v[p]) * w + self._gravity[None]
+            acc = (f - self._env[3] * v[p]) * w + ti.Vector([self._env[0], self._env[1], self._env[2]])
             for term in ti.static(self.fused_terms()):
                 acc += term.acceleration(x, v, p, t)
         return acc
@@ -326,8 +367,9 @@ class ParticleSystem:
                     i, j = k % nx, k // nx
                     xp, vp = x[p], v[p]
                     # a runtime loop over the stencil: the same speed as unrolled, a twelfth of the code
+                    offsets = ti.Matrix([o[:2] for o in GRID_OFFSETS], dt=ti.i32)
                     for o in range(ti.static(len(GRID_OFFSETS))):
-                        di, dj = self._grid_offset[o][0], self._grid_offset[o][1]
+                        di, dj = offsets[o, 0], offsets[o, 1]
                         if 0 <= i + di < nx and 0 <= j + dj < ny:
                             q = p + dj * nx + di
                             f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
@@ -370,28 +412,33 @@ class ParticleSystem:
     # -- diagnostics ----------------------------------------------------------
 
     @ti.kernel
-    def _kinetic(self) -> float:
-        e = 0.0
-        for p in self.v:
-            e += 0.5 * self.mass[p] * self.v[p].norm_sqr()
-        return e
-
-    @ti.kernel
-    def _potential_gravity(self, gx: float, gy: float, gz: float) -> float:
-        gravity = ti.Vector([gx, gy, gz])
-        e = 0.0
+    def _measure(self, count: ti.i32) -> ti.types.vector(4, float):
+        # (non-finite values in x and v, kinetic, gravitational, spring energy) in one launch
+        gravity = ti.Vector([self._env[0], self._env[1], self._env[2]])
+        bad, kinetic, potential, spring = 0, 0.0, 0.0, 0.0
         for p in self.x:
-            e -= self.mass[p] * gravity.dot(self.x[p])
-        return e
-
-    @ti.kernel
-    def _potential_springs(self, count: ti.i32) -> float:
-        e = 0.0
+            kinetic += 0.5 * self.mass[p] * self.v[p].norm_sqr()
+            potential -= self.mass[p] * gravity.dot(self.x[p])
+            for c in ti.static(range(3)):
+                for value in ti.static((self.x[p][c], self.v[p][c])):
+                    if ti.math.isnan(value) or ti.math.isinf(value):
+                        bad += 1
         for s in range(count):
-            spring = self.springs[s]
-            stretch = (self.x[spring.j] - self.x[spring.i]).norm() - spring.rest
-            e += 0.5 * spring.ks * spring.k_scale * stretch * stretch
-        return e
+            record = self.springs[s]
+            stretch = (self.x[record.j] - self.x[record.i]).norm() - record.rest
+            spring += 0.5 * record.ks * record.k_scale * stretch * stretch
+        return ti.Vector([ti.cast(bad, float), kinetic, potential, spring])
+
+    def health(self) -> tuple[bool, float]:
+        """``(every position and velocity is finite, kinetic + spring energy [J])``, one reduction."""
+        bad, kinetic, _, spring = self._measure(self.n_springs)
+        return bad == 0, float(kinetic) + float(spring)
+
+    def energy(self) -> dict[str, float]:
+        """Kinetic, gravitational and spring energy and their total [J] (one reduction)."""
+        _, kinetic, gravity, spring = (float(e) for e in self._measure(self.n_springs))
+        return {"kinetic": kinetic, "gravity": gravity, "spring": spring,
+                "total": kinetic + gravity + spring}
 
     @ti.kernel
     def _momentum(self):
@@ -399,53 +446,14 @@ class ParticleSystem:
         for q in self.v:
             self._sum3[None] += self.mass[q] * self.v[q]
 
-    def energy(self) -> dict[str, float]:
-        """Kinetic, gravitational and spring energy and their total [J]."""
-        kinetic = float(self._kinetic())
-        gravity = float(self._potential_gravity(*self.gravity))
-        spring = float(self._potential_springs(self.n_springs)) if self.n_springs else 0.0
-        return {"kinetic": kinetic, "gravity": gravity, "spring": spring,
-                "total": kinetic + gravity + spring}
-
     def momentum(self) -> np.ndarray:
         """Total linear momentum [kg m/s]."""
         self._momentum()
         return self._sum3.to_numpy().astype(np.float64)
 
-    @ti.kernel
-    def _count_nonfinite(self) -> ti.i32:
-        bad = 0
-        for p in self.x:
-            for c in ti.static(range(3)):
-                for value in ti.static((self.x[p][c], self.v[p][c])):
-                    if ti.math.isnan(value) or ti.math.isinf(value):
-                        bad += 1
-        return bad
-
-    @ti.kernel
-    def _health(self, count: ti.i32) -> ti.types.vector(2, float):
-        # (non-finite values in x and v, kinetic + spring energy) in one launch
-        bad, e = 0, 0.0
-        for p in self.x:
-            e += 0.5 * self.mass[p] * self.v[p].norm_sqr()
-            for c in ti.static(range(3)):
-                for value in ti.static((self.x[p][c], self.v[p][c])):
-                    if ti.math.isnan(value) or ti.math.isinf(value):
-                        bad += 1
-        for s in range(count):
-            spring = self.springs[s]
-            stretch = (self.x[spring.j] - self.x[spring.i]).norm() - spring.rest
-            e += 0.5 * spring.ks * spring.k_scale * stretch * stretch
-        return ti.Vector([ti.cast(bad, float), e])
-
-    def health(self) -> tuple[bool, float]:
-        """``(every position and velocity is finite, kinetic + spring energy [J])``, one reduction."""
-        bad, energy = self._health(self.n_springs)
-        return bad == 0, float(energy)
-
     def state_is_finite(self) -> bool:
         """True if every position and velocity is a finite number (a reduction, no copy)."""
-        return self._count_nonfinite() == 0
+        return self.health()[0]
 
     # -- copies ---------------------------------------------------------------
 
