@@ -20,8 +20,9 @@ the plugin lists), the step recipe of :mod:`sandbox.constraint`:
 substeps is inside the kernel and everything runs serially, so a frame of ten
 substeps is one launch. **Step mode** (GPUs and large systems): the loops are
 parallel, so a step is one launch, plus one per relaxation pass and one to
-finish when there are constraints (a parallel loop cannot be nested in a
-runtime loop of passes).
+finish when there are constraints: all passes in that launch (unrolled at
+compile time, up to :data:`UNROLLED_PASSES` without a tolerance), else one
+launch per pass (a parallel loop cannot be nested in a runtime loop).
 
 The integrator and the constraints know nothing of each other or of the
 force terms: each contributes ``ti.func`` s, and this module only orders them.
@@ -30,7 +31,10 @@ force terms: each contributes ``ti.func`` s, and this module only orders them.
 
 import taichi as ti
 
-__all__ = ["CompiledStep"]
+__all__ = ["CompiledStep", "UNROLLED_PASSES"]
+
+#: in step mode, up to this many relaxation passes (without a tolerance) run in the step's second launch
+UNROLLED_PASSES = 16
 
 
 @ti.data_oriented
@@ -51,6 +55,8 @@ class CompiledStep:
         #: the substep loop inside the kernel (serial), or one launch per step (parallel)
         self.frame_mode = self.system.serial_forces
         self.has_constraints = bool(self.solver)
+        # four inlined force evaluations with an unrolled stencil take 40 s to compile (RK4, the cape)
+        self.system.unroll_stencil = self.integrator.evaluations <= 2
 
     # -- the parts, in order ------------------------------------------------------------
 
@@ -105,6 +111,16 @@ class CompiledStep:
         self.solver.relax(dt)
 
     @ti.kernel
+    def _passes_finish(self, dt: float, passes: ti.template(), hand: ti.i32, fraction: float,
+                       sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+        # every pass in one launch (unrolled: a parallel loop cannot sit in a runtime loop of passes)
+        for _ in ti.static(range(passes)):
+            self.solver.relax(dt)
+        self.solver.finish(dt)
+        if hand >= 0:
+            self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+
+    @ti.kernel
     def _finish(self, dt: float, hand: ti.i32, fraction: float,
                 sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
         self.solver.finish(dt)
@@ -134,7 +150,10 @@ class CompiledStep:
         for k in range(steps):
             fraction = (k0 + k + 1) / n_drag
             self._step(poses, k, t0 + k * dt, dt, hand, fraction, *start, *goal, speed)
-            if solver:
+            if solver and solver.tolerance <= 0 and solver.iterations <= UNROLLED_PASSES:
+                self._passes_finish(dt, solver.iterations, hand, fraction, *start, *goal, speed)
+                solver._iterations_used = solver.iterations
+            elif solver:
                 used = 0
                 for _ in range(solver.iterations):
                     self._pass(dt)

@@ -134,6 +134,9 @@ class ParticleSystem:
         record = ti.types.struct(i=ti.i32, j=ti.i32, rest=fp, ks=fp, kd=fp, k_scale=fp)
         self.springs = record.field(shape=s)
         self.rest_length, self.ks, self.kd = self.springs.rest, self.springs.ks, self.springs.kd
+        #: unroll the grid stencil in kernels compiled from now on: faster, but twelve copies of the
+        #: spring per force evaluation (compiled steps of methods with many evaluations turn it off)
+        self.unroll_stencil = True
         self._env = ti.field(fp, 4)  # gravity x, y, z [m/s^2] and drag [N s/m]: runtime values
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
         runtime.write(self._set_env)
@@ -367,12 +370,19 @@ class ParticleSystem:
                     i, j = k % nx, k // nx
                     xp, vp = x[p], v[p]
                     # a runtime loop over the stencil: the same speed as unrolled, a twelfth of the code
-                    offsets = ti.Matrix([o[:2] for o in GRID_OFFSETS], dt=ti.i32)
-                    for o in range(ti.static(len(GRID_OFFSETS))):
-                        di, dj = offsets[o, 0], offsets[o, 1]
-                        if 0 <= i + di < nx and 0 <= j + dj < ny:
-                            q = p + dj * nx + di
-                            f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
+                    if ti.static(self.unroll_stencil):
+                        for o in ti.static(range(len(GRID_OFFSETS))):
+                            di, dj = ti.static(GRID_OFFSETS[o][0], GRID_OFFSETS[o][1])
+                            if 0 <= i + di < nx and 0 <= j + dj < ny:
+                                q = p + dj * nx + di
+                                f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
+                    else:  # a twelfth of the code, about 1.4x the time on the CPU
+                        offsets = ti.Matrix([o[:2] for o in GRID_OFFSETS], dt=ti.i32)
+                        for o in range(ti.static(len(GRID_OFFSETS))):
+                            di, dj = offsets[o, 0], offsets[o, 1]
+                            if 0 <= i + di < nx and 0 <= j + dj < ny:
+                                q = p + dj * nx + di
+                                f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
                 a[p] = self._free_acceleration(x, v, p, f, t)
         if ti.static(self.n_loose > 0):
             ti.loop_config(serialize=self.serial_forces)
@@ -412,8 +422,9 @@ class ParticleSystem:
     # -- diagnostics ----------------------------------------------------------
 
     @ti.kernel
-    def _measure(self, count: ti.i32) -> ti.types.vector(4, float):
-        # (non-finite values in x and v, kinetic, gravitational, spring energy) in one launch
+    def _measure_into(self, count: ti.i32, out: ti.types.ndarray()):
+        # (non-finite values in x and v, kinetic, gravitational, spring energy) in one launch; an
+        # ndarray, not a vector return type, which would freeze its precision at import
         gravity = ti.Vector([self._env[0], self._env[1], self._env[2]])
         bad, kinetic, potential, spring = 0, 0.0, 0.0, 0.0
         for p in self.x:
@@ -427,7 +438,12 @@ class ParticleSystem:
             record = self.springs[s]
             stretch = (self.x[record.j] - self.x[record.i]).norm() - record.rest
             spring += 0.5 * record.ks * record.k_scale * stretch * stretch
-        return ti.Vector([ti.cast(bad, float), kinetic, potential, spring])
+        out[0], out[1], out[2], out[3] = ti.cast(bad, ti.f64), kinetic, potential, spring
+
+    def _measure(self, count: int) -> np.ndarray:
+        out = np.zeros(4, dtype=np.float64)
+        self._measure_into(count, out)
+        return out
 
     def health(self) -> tuple[bool, float]:
         """``(every position and velocity is finite, kinetic + spring energy [J])``, one reduction."""
