@@ -26,8 +26,10 @@ Target (issue 8): export <= 1.3x the bare loop.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -133,8 +135,10 @@ class TimedRunner(Runner):
         super().advance()
         if clock is not None:
             clock.lap("simulation")
-        if len(self.marks) == 1:
+        if len(self.marks) == 1:  # the first frames open the window and compile: not in the split
             self.first_step = time.perf_counter() - self.marks[0]
+            if clock is not None:
+                clock.clear()
 
 
 def export(scene, size, frames: int, fps: float, paused: bool, out: Path) -> dict:
@@ -150,9 +154,10 @@ def export(scene, size, frames: int, fps: float, paused: bool, out: Path) -> dic
     seconds = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     ffmpeg = (after.ru_utime + after.ru_stime - children.ru_utime - children.ru_stime) / frames
-    stages = video.clock.medians() if hasattr(video, "clock") else {}
-    return {"total": seconds, "frame": float(np.median(np.diff(runner.marks[1:]))), "first step": runner.first_step,
-            "stages": stages, "ffmpeg": ffmpeg}
+    stages = video.clock.means() if hasattr(video, "clock") else {}
+    frames = np.diff(runner.marks[1:])
+    return {"total": seconds, "frame": float(np.median(frames)), "mean frame": float(np.mean(frames)),
+            "first step": runner.first_step, "stages": stages, "ffmpeg": ffmpeg}
 
 
 def command(scene, size, frames: int, fps: float, out: Path) -> float:
@@ -172,6 +177,10 @@ def main(argv=None):
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--no-command", action="store_true", help="skip the cloth-sandbox render subprocess")
     args = parser.parse_args(argv)
+    args.scene = args.scene.resolve()
+    folder = tempfile.mkdtemp(prefix="render_rate.")
+    atexit.register(shutil.rmtree, folder, True)
+    os.chdir(folder)  # GGUI leaves imgui.ini in the current folder
     size = tuple(int(v) for v in args.size.split("x"))
     sandbox.init("cpu", "f32")
     picture = StaticPicture(sandbox.Simulation(args.scene))
@@ -205,9 +214,12 @@ def main(argv=None):
     if whole is not None:
         print(f"{'cloth-sandbox render (the process)':<36}{whole:8.2f}{whole / median('bare', 'total'):8.2f}")
     stages = [r["stages"] for r in rows["export"]]
-    print("\nexport stages, ms a frame (medians; ffmpeg encodes beside them, in its own process):")
+    print("\nexport stages after the first step, ms a frame (means, medians over rounds;"
+          " ffmpeg encodes beside them, in its own process):")
     for stage in stages[0]:
         print(f"  {stage:<20}{1e3 * statistics.median(s[stage] for s in stages):8.2f}")
+    print(f"  {'sum':<20}{1e3 * statistics.median(sum(s.values()) for s in stages):8.2f}"
+          f"   (a frame's mean wall time: {1e3 * median('export', 'mean frame'):.2f})")
     print(f"  {'ffmpeg CPU':<20}{1e3 * median('export', 'ffmpeg'):8.2f}")
 
 

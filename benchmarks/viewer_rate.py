@@ -25,6 +25,7 @@ time, first frame <= 5 s with a warm cache.
 from __future__ import annotations
 
 import argparse
+import atexit
 import os
 import shutil
 import statistics
@@ -87,7 +88,7 @@ def bare_window(picture, size, frames: int, fps: float) -> float:
 
 
 def viewer(scene, size, frames: int, fps: float, paused: bool):
-    """Frames per second of the viewer (first frame excluded), real-time factor, stage medians [s]."""
+    """Frames per second of the viewer (first frame excluded), real-time factor, stage means [s]."""
     import sandbox
     from sandbox.runner import Runner
     from sandbox.viewer.window import ViewerWindow
@@ -105,14 +106,16 @@ def viewer(scene, size, frames: int, fps: float, paused: bool):
             super().advance()
             if clock is not None:
                 clock.lap("simulation")
+                if self.frame == 1:  # the first frame opens the window and compiles: not in the split
+                    clock.clear()
 
     sim = sandbox.Simulation(scene)
     window = Window(size=size, fps=fps, paused=paused)
     window.shown = []
     TimedRunner(sim, window, fps=fps, frames=frames + 1).run()
     (w0, t0), (w1, t1) = window.shown[1], window.shown[-1]
-    medians = window.clock.medians() if hasattr(window, "clock") else {}  # (an older viewer has none)
-    return (len(window.shown) - 2) / (w1 - w0), (t1 - t0) / (w1 - w0), medians
+    means = window.clock.means() if hasattr(window, "clock") else {}  # (an older viewer has none)
+    return (len(window.shown) - 2) / (w1 - w0), (t1 - t0) / (w1 - w0), means
 
 
 def first_frame(scene, size) -> float:
@@ -162,7 +165,10 @@ def run(args):
     sys.path.insert(0, str(Path(__file__).parent))
     from render_rate import StaticPicture
 
-    scene = args.scene or default_scene()
+    scene = (args.scene or default_scene()).resolve()
+    folder = tempfile.mkdtemp(prefix="viewer_rate.")
+    atexit.register(shutil.rmtree, folder, True)
+    os.chdir(folder)  # GGUI leaves imgui.ini in the current folder
     size = tuple(int(v) for v in args.size.split("x"))
     sandbox.init("cpu", "f32")
     picture = StaticPicture(sandbox.Simulation(scene))
@@ -190,9 +196,11 @@ def run(args):
     print(f"viewer real-time factor: {statistics.median(realtime):.2f}x "
           f"(simulated seconds per second; {substeps} substeps a frame)")
     print(f"first frame of 'cloth-sandbox view' (warm cache): {first:.2f} s")
-    print("\nviewer stages, ms a frame (medians):")
+    print("\nviewer stages after the first frame, ms a frame (means, medians over rounds):")
     for stage in stages[0]:
         print(f"  {stage:<20}{1e3 * statistics.median(s[stage] for s in stages):8.2f}")
+    print(f"  {'sum':<20}{1e3 * statistics.median(sum(s.values()) for s in stages):8.2f}"
+          f"   (1000 / fps: {1e3 / statistics.median(live):.2f})")
 
 
 if __name__ == "__main__":

@@ -65,6 +65,10 @@ class StageClock:
         """The median time of each stage [s], in the order the stages first ran."""
         return {stage: float(np.median(times)) for stage, times in self.times.items() if times}
 
+    def means(self) -> dict[str, float]:
+        """The mean time of each stage [s]; unlike the medians, these add up to the mean frame."""
+        return {stage: float(np.mean(times)) for stage, times in self.times.items() if times}
+
     def clear(self) -> None:
         self.times.clear()
 
