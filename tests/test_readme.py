@@ -34,3 +34,13 @@ def test_the_integrator_plugin_example_works(tmp_path):
     assert sandbox.load_scene(scene).integrator_name == str(tmp_path / "ralston.py")  # next to the scene
     assert sandbox.integrator_class(str(tmp_path / "ralston.py")).tableau.b == (0.25, 0.75)
     assert measure_order("ralston") == pytest.approx(2.0, abs=0.2)
+
+
+def test_the_plan_integrator_example_compiles_into_the_step_at_second_order(tmp_path):
+    (example,) = [b for b in blocks("python") if '"leapfrog_kdk"' in b]
+    (tmp_path / "kdk.py").write_text(example)
+    cls = sandbox.integrator_class(str(tmp_path / "kdk.py"))
+    assert measure_order(cls, dt=0.02) == pytest.approx(2.0, abs=0.2)
+    sim = sandbox.Simulation({"dt": 0.001, "bodies": [{"type": "cloth", "resolution": [4, 4]}]}, integrator=cls)
+    sim.step(3)
+    assert sim.runs_fused
