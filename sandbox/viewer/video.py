@@ -115,8 +115,8 @@ def check_output(path: str | Path, follow_symlinks: bool = False) -> Path:
 
 
 def _pid_alive(pid: int) -> bool:
-    if pid <= 0:
-        return True  # not a process id: leave the file alone
+    if pid <= 0 or os.name != "posix":
+        return True  # not a process id, or no signal 0 to ask with (on Windows it is CTRL_C_EVENT)
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -258,8 +258,9 @@ class _Encoder:
                         "-i", "pipe:0", "-an", *H264_OPTIONS, "-movflags", "+faststart", "-f", "mp4", "-y", str(path)]
         self.log = tempfile.TemporaryFile()
         # its own process group: a Ctrl-C in the terminal reaches the render, which stops ffmpeg itself
+        group = {"process_group": 0} if os.name == "posix" else {}
         self.proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                     stderr=self.log, process_group=0)
+                                     stderr=self.log, **group)
 
     def write(self, image: np.ndarray, index: int) -> None:
         self.proc.stdin.write(image)  # a C-contiguous uint8 array; the GIL is released while it waits
