@@ -121,7 +121,8 @@ def bare_loop(picture: StaticPicture, size, frames: int) -> dict:
         window.get_image_buffer_as_numpy()
         marks.append(time.perf_counter())
     window.destroy()
-    return {"total": time.perf_counter() - start, "frame": float(np.median(np.diff(marks[1:]))), "first step": 0.0}
+    frame = float(np.median(np.diff(marks[1:])))
+    return {"total": time.perf_counter() - start, "frame": frame, "first step": 0.0}
 
 
 class TimedRunner(Runner):
@@ -141,10 +142,10 @@ class TimedRunner(Runner):
                 clock.clear()
 
 
-def export(scene, size, frames: int, fps: float, paused: bool, out: Path) -> dict:
+def export(scene, size, frames: int, fps: float, paused: bool, out: Path, arch: str = "cpu") -> dict:
     """The exporter's seconds (open to renamed file; the first step, which compiles the simulation; a frame's
     median after that), the stage medians [s] and ffmpeg's CPU seconds a frame."""
-    sim = sandbox.Simulation(scene)
+    sim = sandbox.Simulation(scene, arch=arch)
     video = ViewerVideo(out, size=size, fps=fps, total_frames=frames, quiet=True)
     runner = TimedRunner(sim, video, fps=fps, frames=frames)
     runner.paused, runner.marks, runner.first_step = paused, [], 0.0
@@ -160,9 +161,10 @@ def export(scene, size, frames: int, fps: float, paused: bool, out: Path) -> dic
             "first step": runner.first_step, "stages": stages, "ffmpeg": ffmpeg}
 
 
-def command(scene, size, frames: int, fps: float, out: Path) -> float:
+def command(scene, size, frames: int, fps: float, out: Path, arch: str = "cpu") -> float:
     start = time.perf_counter()
     subprocess.run([sys.executable, "-m", "sandbox", "render", str(scene), "-o", str(out), "--quiet",
+                    "--arch", arch,
                     "--duration", repr(frames / fps), "--fps", repr(fps), "--size", f"{size[0]}x{size[1]}"],
                    check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - start
@@ -175,6 +177,7 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--arch", default="cpu", help="Taichi backend of the simulation (cpu)")
     parser.add_argument("--no-command", action="store_true", help="skip the cloth-sandbox render subprocess")
     args = parser.parse_args(argv)
     args.scene = args.scene.resolve()
@@ -182,20 +185,20 @@ def main(argv=None):
     atexit.register(shutil.rmtree, folder, True)
     os.chdir(folder)  # GGUI leaves imgui.ini in the current folder
     size = tuple(int(v) for v in args.size.split("x"))
-    sandbox.init("cpu", "f32")
-    picture = StaticPicture(sandbox.Simulation(args.scene))
+    sandbox.init(args.arch, "f32")
+    picture = StaticPicture(sandbox.Simulation(args.scene, arch=args.arch))
     bare_loop(picture, size, 2)  # compile GGUI's copy kernels
     rows = {"bare": [], "export": [], "paused": []}
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "out.mp4"
-        export(args.scene, size, 4, args.fps, False, out)  # compile everything once
+        export(args.scene, size, 4, args.fps, False, out, args.arch)  # compile everything once
         for k in range(args.rounds):
             rows["bare"].append(bare_loop(picture, size, args.frames))
-            rows["export"].append(export(args.scene, size, args.frames, args.fps, False, out))
-            rows["paused"].append(export(args.scene, size, args.frames, args.fps, True, out))
-            print(f"round {k + 1}: " + ", ".join(f"{key} {row[-1]['total']:.2f} s" for key, row in rows.items()),
-                  flush=True)
-        whole = None if args.no_command else command(args.scene, size, args.frames, args.fps, out)
+            rows["export"].append(export(args.scene, size, args.frames, args.fps, False, out, args.arch))
+            rows["paused"].append(export(args.scene, size, args.frames, args.fps, True, out, args.arch))
+            totals = ", ".join(f"{key} {row[-1]['total']:.2f} s" for key, row in rows.items())
+            print(f"round {k + 1}: {totals}", flush=True)
+        whole = None if args.no_command else command(args.scene, size, args.frames, args.fps, out, args.arch)
     n = args.frames
 
     def median(key, what):
@@ -204,12 +207,13 @@ def main(argv=None):
     def ratio(key, what):
         return statistics.median(a[what] / b[what] for a, b in zip(rows[key], rows["bare"]))
 
-    print(f"\n{args.scene.name}, {size[0]}x{size[1]}, {n} frames, {args.rounds} rounds, arch=cpu, "
+    print(f"\n{args.scene.name}, {size[0]}x{size[1]}, {n} frames, {args.rounds} rounds, arch={args.arch}, "
           f"{os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f} (medians)")
     print(f"{'run':<36}{'total s':>8}{'x bare':>8}{'1st step s':>11}{'ms/frame':>10}{'x bare':>8}")
     for label, key in (("bare GGUI loop (render + readback)", "bare"), ("export, simulated", "export"),
                        ("export, simulation paused", "paused")):
-        print(f"{label:<36}{median(key, 'total'):8.2f}{ratio(key, 'total'):8.2f}{median(key, 'first step'):11.2f}"
+        print(f"{label:<36}{median(key, 'total'):8.2f}{ratio(key, 'total'):8.2f}"
+              f"{median(key, 'first step'):11.2f}"
               f"{1e3 * median(key, 'frame'):10.1f}{ratio(key, 'frame'):8.2f}")
     if whole is not None:
         print(f"{'cloth-sandbox render (the process)':<36}{whole:8.2f}{whole / median('bare', 'total'):8.2f}")

@@ -87,7 +87,7 @@ def bare_window(picture, size, frames: int, fps: float) -> float:
     return (len(times) - 2) / (times[-1] - times[1])
 
 
-def viewer(scene, size, frames: int, fps: float, paused: bool):
+def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"):
     """Frames per second of the viewer (first frame excluded), real-time factor, stage means [s]."""
     import sandbox
     from sandbox.runner import Runner
@@ -109,7 +109,7 @@ def viewer(scene, size, frames: int, fps: float, paused: bool):
                 if self.frame == 1:  # the first frame opens the window and compiles: not in the split
                     clock.clear()
 
-    sim = sandbox.Simulation(scene)
+    sim = sandbox.Simulation(scene, arch=arch)
     window = Window(size=size, fps=fps, paused=paused)
     window.shown = []
     TimedRunner(sim, window, fps=fps, frames=frames + 1).run()
@@ -118,13 +118,14 @@ def viewer(scene, size, frames: int, fps: float, paused: bool):
     return (len(window.shown) - 2) / (w1 - w0), (t1 - t0) / (w1 - w0), means
 
 
-def first_frame(scene, size) -> float:
+def first_frame(scene, size, arch: str = "cpu") -> float:
     """Seconds from starting ``cloth-sandbox view`` to its first frame (the first state dump)."""
     with tempfile.TemporaryDirectory() as folder:
         dump = Path(folder) / "state.json"
         start = time.perf_counter()
         proc = subprocess.Popen([sys.executable, "-m", "sandbox", "view", str(scene),
-                                 "--size", f"{size[0]}x{size[1]}", "--state-dump", str(dump)], cwd=folder,
+                                 "--size", f"{size[0]}x{size[1]}", "--state-dump", str(dump), "--arch", arch],
+                                cwd=folder,
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             while not dump.exists():
@@ -144,6 +145,7 @@ def main(argv=None):
     parser.add_argument("--frames", type=int, default=120)
     parser.add_argument("--fps", type=float, default=60.0, help="the frame-rate cap of both windows (60)")
     parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--arch", default="cpu", help="Taichi backend of the simulation (cpu)")
     args = parser.parse_args(argv)
     xvfb = None
     if not os.environ.get("DISPLAY"):
@@ -170,23 +172,24 @@ def run(args):
     atexit.register(shutil.rmtree, folder, True)
     os.chdir(folder)  # GGUI leaves imgui.ini in the current folder
     size = tuple(int(v) for v in args.size.split("x"))
-    sandbox.init("cpu", "f32")
-    picture = StaticPicture(sandbox.Simulation(scene))
+    sandbox.init(args.arch, "f32")
+    picture = StaticPicture(sandbox.Simulation(scene, arch=args.arch))
     bare_window(picture, size, 3, args.fps)
-    viewer(scene, size, 3, args.fps, False)  # compile everything once (and fill the kernel cache)
+    viewer(scene, size, 3, args.fps, False, args.arch)  # compile everything once (and fill the kernel cache)
     bare, live, paused, realtime, stages = [], [], [], [], []
     for k in range(args.rounds):
         bare.append(bare_window(picture, size, args.frames, args.fps))
-        fps, factor, medians = viewer(scene, size, args.frames, args.fps, False)
+        fps, factor, medians = viewer(scene, size, args.frames, args.fps, False, args.arch)
         live.append(fps)
         realtime.append(factor)
         stages.append(medians)
-        paused.append(viewer(scene, size, args.frames, args.fps, True)[0])
+        paused.append(viewer(scene, size, args.frames, args.fps, True, args.arch)[0])
         print(f"round {k + 1}: bare {bare[-1]:.1f} fps, viewer {fps:.1f} fps ({factor:.2f}x real time), "
               f"paused {paused[-1]:.1f} fps", flush=True)
-    first = first_frame(scene, size)
+    first = first_frame(scene, size, args.arch)
     print(f"\n{scene.name}, {size[0]}x{size[1]}, cap {args.fps:g} fps, {args.frames} frames, "
-          f"{args.rounds} rounds, arch=cpu, {os.cpu_count()} CPUs, DISPLAY={os.environ['DISPLAY']} (medians)")
+          f"{args.rounds} rounds, arch={args.arch}, {os.cpu_count()} CPUs, "
+          f"DISPLAY={os.environ['DISPLAY']} (medians)")
     print(f"{'run':<28}{'fps':>8}{'x bare':>8}")
     print(f"{'bare GGUI window + panel':<28}{statistics.median(bare):8.1f}{1.0:8.2f}")
     for label, rows in (("viewer, simulating", live), ("viewer, paused", paused)):
