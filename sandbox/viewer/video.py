@@ -435,6 +435,7 @@ class ViewerVideo:
         self.renderer = SceneRenderer(sim)
         self.name = sim.scene.name or "scene"
         self.render(runner)  # imgui lays a new window out one frame late: draw a frame to throw away
+        self.progress.start = time.perf_counter()  # the speed and ETA are of the frames to come
 
     def is_open(self) -> bool:
         return True

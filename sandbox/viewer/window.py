@@ -82,7 +82,7 @@ class ViewerWindow:
         self._message = ""
         self._frame_clock: list[float] = []
         self._stats = {"energy": None, "residual": None}
-        #: time of each stage of a frame (input, update, draw, panel, show) [s]
+        #: time of each stage of a frame (input, update, draw, panel, render + present) [s]
         self.clock = StageClock()
 
     # -- backend protocol ---------------------------------------------------------
