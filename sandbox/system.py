@@ -74,6 +74,23 @@ class ForceTerm:
                 a[p] += self.acceleration(x, v, p, t)
 
 
+@ti.func
+def _grid_offset(o):
+    """``GRID_OFFSETS[o][:2]`` by arithmetic (a dynamically indexed local table breaks SPIR-V)."""
+    group, r = o // 4, o % 4
+    sign = 1 - 2 * (r % 2)
+    di, dj = 0, 0
+    if group == 1:  # shear: (1, 1), (-1, -1), (-1, 1), (1, -1)
+        di, dj = sign * (1 if r < 2 else -1), sign
+    else:           # structural (k = 1) and bending (k = 2): (k, 0), (-k, 0), (0, k), (0, -k)
+        k = 1 + group // 2
+        if r < 2:
+            di = sign * k
+        else:
+            dj = sign * k
+    return di, dj
+
+
 def is_fused_term(term) -> bool:
     """True if ``term`` defines the ``ti.func`` :meth:`ForceTerm.acceleration` (compiled steps inline it)."""
     return getattr(type(term), "acceleration", None) is not None
@@ -377,9 +394,8 @@ class ParticleSystem:
                                 q = p + dj * nx + di
                                 f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
                     else:  # a twelfth of the code, about 1.4x the time on the CPU
-                        offsets = ti.Matrix([o[:2] for o in GRID_OFFSETS], dt=ti.i32)
                         for o in range(ti.static(len(GRID_OFFSETS))):
-                            di, dj = offsets[o, 0], offsets[o, 1]
+                            di, dj = _grid_offset(o)
                             if 0 <= i + di < nx and 0 <= j + dj < ny:
                                 q = p + dj * nx + di
                                 f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])

@@ -9,8 +9,8 @@ import pytest
 
 import sandbox
 
-# every physics test runs on the compiled step and on the Python-level slow path
-pytestmark = pytest.mark.usefixtures("step_path")
+# (the compiled step; test_compiled.py checks it against the Python-level path on the cape,
+# with moving pins, a moving capsule, the ground, distance constraints and friction)
 from sandbox.motion import MotionPath, rotation_matrix
 from sandbox.scene import load_scene
 
