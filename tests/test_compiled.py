@@ -55,13 +55,15 @@ def test_grid_path_equals_general_path_and_the_taichi_example():
     scene = sandbox.load_scene(small_cloth())
     arrays = build_arrays(scene)
     results = []
-    for grid in (True, False):
+    for grid, unroll in ((True, True), (True, False), (False, True)):
         system = ParticleSystem(arrays, scene.gravity, 0.0, grid=grid)
+        system.unroll_stencil = unroll   # the stencil unrolled, or a runtime loop (methods like RK4)
         assert bool(system.grids) == grid
         x, v = perturbed(system)
         system.eval_acceleration(system.x, system.v, system.a)
         results.append(system.a.to_numpy())
-    np.testing.assert_allclose(results[0], results[1], rtol=1e-12, atol=1e-12)
+    for other in results[1:]:
+        np.testing.assert_allclose(other, results[0], rtol=1e-12, atol=1e-12)
     assert np.abs(results[0]).max() > 10.0   # the perturbation does stretch the springs
 
     # the example's cloth: one Young-like modulus for every spring (strain model) and a dashpot
