@@ -258,7 +258,7 @@ class ConstraintSolver:
         for constraint in self.constraints:
             constraint.begin_step(system, t, dt)
 
-    def project_passes(self, system, dt: float) -> None:
+    def project(self, system, dt: float) -> None:
         """Every pass from Python, stopping early at the tolerance; then friction and the velocity fix."""
         self._copy_kernel(system.x, self.x_free)
         for k in range(self.iterations):
@@ -270,10 +270,6 @@ class ConstraintSolver:
         for constraint in self.constraints:
             constraint.finish_step(system, dt, self.x_start, self.x_free)
         self._fix_velocities(system.x, system.v, 1.0 / dt)
-
-    def project(self, system, dt: float) -> None:
-        """Relax every constraint, apply friction, then correct the velocities."""
-        self.project_passes(system, dt)
 
     def residual(self, system) -> float:
         """The largest violation of any constraint at the current positions [m]."""

@@ -91,6 +91,13 @@ def _grid_offset(o):
     return di, dj
 
 
+@ti.func
+def _set_record(records: ti.template(), at, values: ti.template(), row):
+    """A spring record's ``(rest, ks, kd, k_scale)`` from row ``row`` of an ``(S, 4)`` array."""
+    records[at].rest, records[at].ks = values[row, 0], values[row, 1]
+    records[at].kd, records[at].k_scale = values[row, 2], values[row, 3]
+
+
 def is_fused_term(term) -> bool:
     """True if ``term`` defines the ``ti.func`` :meth:`ForceTerm.acceleration` (compiled steps inline it)."""
     return getattr(type(term), "acceleration", None) is not None
@@ -293,22 +300,13 @@ class ParticleSystem:
                 self.inv_mass[p] = state[p, 7]
         if what & SPRINGS:
             for s in range(self.n_springs):
-                self.springs[s].rest = values[s, 0]
-                self.springs[s].ks = values[s, 1]
-                self.springs[s].kd = values[s, 2]
-                self.springs[s].k_scale = values[s, 3]
+                _set_record(self.springs, s, values, s)
             if separate_csr:
                 for s in range(self.n_csr_springs):
-                    self._csr[s].rest = csr_values[s, 0]
-                    self._csr[s].ks = csr_values[s, 1]
-                    self._csr[s].kd = csr_values[s, 2]
-                    self._csr[s].k_scale = csr_values[s, 3]
+                    _set_record(self._csr, s, csr_values, s)
             for k in range(grid.shape[0]):
-                g, o = k // ti.static(len(GRID_OFFSETS)), k % ti.static(len(GRID_OFFSETS))
-                self._grid_spring[g, o].rest = grid[k, 0]
-                self._grid_spring[g, o].ks = grid[k, 1]
-                self._grid_spring[g, o].kd = grid[k, 2]
-                self._grid_spring[g, o].k_scale = grid[k, 3]
+                _set_record(self._grid_spring, (k // ti.static(len(GRID_OFFSETS)), k % ti.static(len(GRID_OFFSETS))),
+                            grid, k)
         if what & TOPOLOGY:
             for s in range(self.n_springs):
                 self.springs[s].i = ends[s, 0]
