@@ -6,7 +6,8 @@ part, and its ``substep()`` kernel is timed on the same arch, in the same run.
 cloth-sandbox then runs the same cloth (128×128 particles of 1 kg, strain
 springs ks = 3e4 to the 12 neighbours |di| + |dj| <= 2, dampers
 kd = 1e4 / 128, linear drag 1, dt = 4e-2 / 128) and the example's ball
-(radius 0.3 at the origin: projection, no repulsion, no friction) through its
+(radius 0.3 at the origin: one projection pass a step, no repulsion, no friction;
+the example projects velocities once a substep) through its
 plugin architecture, with each integrator named on the command line, as a
 ``type: cloth`` body (the grid path) and, with ``--particles``, as the same
 cloth spelled out as a ``type: particles`` body (the general CSR path).
@@ -62,9 +63,10 @@ def sandbox_scene(integrator: str, ball: bool = True, particles: bool = False) -
              "mass": float(N * N), "position": [0, 0.6, 0], "orientation": "horizontal",
              "springs": {"structural": family, "shear": family, "bending": family}}
     scene = {"dt": DT, "gravity": [0, -9.8, 0], "drag": 1.0, "integrator": integrator, "bodies": [cloth]}
-    if ball:
+    if ball:  # one projection a step, as the example treats the ball once a substep
         scene["obstacles"] = [{"type": "sphere", "center": [0, 0, 0], "radius": 0.3, "margin": 0.0,
                                "stiffness": 0.0, "damping": 0.0, "friction": 0.0}]
+        scene["constraints"] = [{"type": "relaxation", "iterations": 1}]
     if particles:  # the same particles and springs, as an explicit body
         from sandbox.build import build_arrays
         arrays = build_arrays(sandbox.load_scene(scene))

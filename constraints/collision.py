@@ -60,6 +60,11 @@ class Collision(Constraint, ForceTerm):
         self.halves = [[float(c) for c in o.half] for o in obs]
         self.radii = [float(o.radius) for o in obs]
         self.projecting = [bool(o.spec.projection) for o in obs]
+        # a static obstacle keeps its body frame aligned with the world: no rotation in its kernel code
+        self.turning = [o.moving for o in obs]
+        # without friction there is nothing to record per particle, and no start positions to keep
+        self.has_friction = any(o.spec.projection and o.spec.friction > 0 for o in obs)
+        self.uses_x_start = self.has_friction
         # the pose at t = 0 and, for moving obstacles, their slot in system.kinematics
         self.center0 = ti.Vector.field(3, fp, m)
         kinematics = system.kinematics
@@ -150,17 +155,33 @@ class Collision(Constraint, ForceTerm):
                 n = r / length
         return ti.Vector([n[0], n[1], n[2], d], dt=self.system.dtype)
 
+    @ti.func
+    def _body(self, o: ti.template(), x):
+        """World point ``x`` in obstacle ``o``'s body frame, ``q = R^T (x - c)``."""
+        q = x - self.center[o]
+        if ti.static(self.turning[o]):
+            q = self.rot[o].transpose() @ q
+        return q
+
+    @ti.func
+    def _world(self, o: ti.template(), d):
+        """Body-frame direction ``d`` in the world, ``R d``."""
+        out = d
+        if ti.static(self.turning[o]):
+            out = self.rot[o] @ d
+        return out
+
     # -- repulsion force (a fused ForceTerm) --------------------------------------------
 
     @ti.func
     def acceleration(self, x, v, p, t):
         acc = ti.Vector.zero(self.system.dtype, 3)
         for o in ti.static(range(self.count)):
-            q = self.rot[o].transpose() @ (x[p] - self.center[o])
+            q = self._body(o, x[p])
             nd = self._distance(o, q)
             depth = self.margin[o] - nd[3]
             if depth > 0:
-                n = self.rot[o] @ ti.Vector([nd[0], nd[1], nd[2]])
+                n = self._world(o, ti.Vector([nd[0], nd[1], nd[2]]))
                 # velocity of the surface point under the particle over the step
                 u = (x[p] - (self.center_prev[o] + self.rot_prev[o] @ q)) * self.inv_dt[None]
                 # f / m = (stiffness depth - damping v_n) n, never pulling
@@ -186,52 +207,53 @@ class Collision(Constraint, ForceTerm):
                 self.center_prev[o] = rot[0, g] @ self.center0[o] + off[0, g]
                 self.rot[o] = rot[1, g]
                 self.center[o] = rot[1, g] @ self.center0[o] + off[1, g]
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(self.system.n):
-            self.push[p] = 0.0
-            self.contact[p] = -1
+        if ti.static(self.has_friction):
+            ti.loop_config(serialize=self.system.serial)
+            for p in range(self.system.n):
+                self.push[p] = 0.0
+                self.contact[p] = -1
 
     @ti.func
     def relax(self, dt):
         x, w = ti.static(self.system.x, self.system.inv_mass)
         for o in ti.static(range(self.count)):
             if ti.static(self.projecting[o]):
-                # the obstacle's pose in registers for the particle loop
-                rot, centre, margin = self.rot[o], self.center[o], self.margin[o]
+                margin = self.margin[o]
                 ti.loop_config(serialize=self.system.serial)
                 for p in range(self.system.n):
                     if w[p] > 0:
-                        q = rot.transpose() @ (x[p] - centre)
-                        nd = self._distance(o, q)
+                        nd = self._distance(o, self._body(o, x[p]))
                         depth = margin - nd[3]
                         if depth > 0:  # out along the normal, onto the margin
-                            x[p] += rot @ (depth * ti.Vector([nd[0], nd[1], nd[2]]))
-                            self.push[p] += depth
-                            self.contact[p] = o
+                            x[p] += self._world(o, depth * ti.Vector([nd[0], nd[1], nd[2]]))
+                            if ti.static(self.has_friction):
+                                self.push[p] += depth
+                                self.contact[p] = o
 
     @ti.func
     def finish(self, dt, x_start: ti.template(), x_free: ti.template()):
         x = ti.static(self.system.x)
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(self.system.n):
-            touched = self.contact[p]
-            for o in ti.static(range(self.count)):
-                if touched == o and self.friction[o] > 0:
-                    q = self.rot[o].transpose() @ (x[p] - self.center[o])
-                    nd = self._distance(o, q)
-                    n = ti.Vector([nd[0], nd[1], nd[2]])
-                    # displacement over the step relative to the surface, in the body frame
-                    step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
-                    tangential = step - step.dot(n) * n
-                    length = tangential.norm()
-                    cone = self.friction[o] * self.push[p]
-                    if length > 0:
-                        q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
+        if ti.static(self.has_friction):  # (contacts are recorded only with friction)
+            ti.loop_config(serialize=self.system.serial)
+            for p in range(self.system.n):
+                touched = self.contact[p]
+                for o in ti.static(range(self.count)):
+                    if touched == o and self.friction[o] > 0:
+                        q = self.rot[o].transpose() @ (x[p] - self.center[o])
                         nd = self._distance(o, q)
-                        depth = self.margin[o] - nd[3]
-                        if depth > 0:
-                            q += depth * ti.Vector([nd[0], nd[1], nd[2]])
-                        x[p] = self.center[o] + self.rot[o] @ q
+                        n = ti.Vector([nd[0], nd[1], nd[2]])
+                        # displacement over the step relative to the surface, in the body frame
+                        step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
+                        tangential = step - step.dot(n) * n
+                        length = tangential.norm()
+                        cone = self.friction[o] * self.push[p]
+                        if length > 0:
+                            q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
+                            nd = self._distance(o, q)
+                            depth = self.margin[o] - nd[3]
+                            if depth > 0:
+                                q += depth * ti.Vector([nd[0], nd[1], nd[2]])
+                            x[p] = self.center[o] + self.rot[o] @ q
 
     @ti.func
     def worst(self):
@@ -242,6 +264,5 @@ class Collision(Constraint, ForceTerm):
             if self.system.inv_mass[p] > 0:
                 for o in ti.static(range(self.count)):
                     if ti.static(self.projecting[o]):
-                        q = self.rot[o].transpose() @ (x[p] - self.center[o])
-                        ti.atomic_max(worst, self.margin[o] - self._distance(o, q)[3])
+                        ti.atomic_max(worst, self.margin[o] - self._distance(o, self._body(o, x[p]))[3])
         return worst

@@ -68,6 +68,7 @@ class Distance(Constraint):
     """Distance projection on springs or pairs: |xi - xj| = l0, or <= (1 + max_stretch) l0."""
 
     params_model = DistanceParams
+    uses_x_start = False
 
     def __init__(self, springs="all", body=None, pairs=None, max_stretch=None):
         params = DistanceParams(springs=springs, body=body, pairs=pairs, max_stretch=max_stretch)

@@ -72,6 +72,8 @@ class Constraint:
     params_model: ClassVar[Any] = None
     #: True when start/relax/finish/worst are ti.funcs that compile into the simulation's step
     fused: ClassVar[bool] = False
+    #: False when ``finish`` never reads ``x_start`` (the solver then skips copying it)
+    uses_x_start: bool = True
     relaxation: str = "gauss_seidel"
     omega: float = 1.0
 
@@ -173,6 +175,10 @@ class ConstraintSolver:
     def fused(self) -> bool:
         return all(c.fused for c in self.constraints)
 
+    @property
+    def uses_x_start(self) -> bool:
+        return any(c.uses_x_start for c in self.constraints)
+
     def bind(self, system) -> None:
         self.system = system
         self.x_start = ti.Vector.field(3, system.dtype, system.n)
@@ -200,7 +206,8 @@ class ConstraintSolver:
     @ti.func
     def start(self, dt):
         """Before the integrator: remember the positions, let each constraint prepare."""
-        self._copy(self.system.x, self.x_start)
+        if ti.static(self.uses_x_start):
+            self._copy(self.system.x, self.x_start)
         for c in ti.static(self.constraints):
             c.start(dt)
 

@@ -17,6 +17,8 @@ Neither needs atomics, so results are deterministic.
 """
 
 
+import os
+
 import numpy as np
 import taichi as ti
 
@@ -29,6 +31,10 @@ __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "
 SERIAL_PARTICLES = 65536
 #: up to this many particles, the force passes run serially on the CPU (and a frame is one kernel)
 SERIAL_FORCE_PARTICLES = 4096
+#: with this many CPU threads or fewer, everything runs serially whatever the size: a serial loop
+#: runs about 1.7x faster per element than Taichi's parallel loop, which two threads do not make up
+#: (128x128 cloth, 2-core VM: 492 us a step serially, 690 us in parallel)
+SERIAL_CPU_THREADS = 2
 
 # what ParticleSystem._upload fills
 STATE, SPRINGS, TOPOLOGY = 1, 2, 4
@@ -91,6 +97,11 @@ def _grid_offset(o):
     return di, dj
 
 
+def _threads() -> int:
+    """CPU threads this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 @ti.func
 def _set_record(records: ti.template(), at, values: ti.template(), row):
     """A spring record's ``(rest, ks, kd, k_scale)`` from row ``row`` of an ``(S, 4)`` array."""
@@ -145,9 +156,9 @@ class ParticleSystem:
         # compile time with ti.loop_config(serialize=...); see benchmarks/scene_rates.py.
         on_cpu = runtime.backend() in ("x64", "arm64")
         #: serialize per-particle updates and constraint passes (cheap per element)
-        self.serial = on_cpu and self.n <= SERIAL_PARTICLES
+        self.serial = on_cpu and (self.n <= SERIAL_PARTICLES or _threads() <= SERIAL_CPU_THREADS)
         #: serialize the force passes (about ten times the work per particle); a compiled frame is one kernel
-        self.serial_forces = on_cpu and self.n <= SERIAL_FORCE_PARTICLES
+        self.serial_forces = on_cpu and (self.n <= SERIAL_FORCE_PARTICLES or _threads() <= SERIAL_CPU_THREADS)
 
         n, s = self.n, max(self.n_springs, 1)
         self.x = ti.Vector.field(3, fp, n)
@@ -169,6 +180,8 @@ class ParticleSystem:
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
         self._grid_spring = record.field(shape=(max(len(self.grids), 1), len(GRID_OFFSETS)))
+        # the force of the spring from each cloth particle towards each of the six +offsets [N]
+        self._grid_force = ti.Vector.field(3, fp, (self.n if self.grids else 1, len(GRID_OFFSETS) // 2))
         # the general path: the springs of every other body, and the particles that gather them
         gridded = np.zeros(self.n, dtype=bool)
         on_grid = np.zeros(self.n_springs, dtype=bool)
@@ -377,26 +390,30 @@ class ParticleSystem:
         for g in ti.static(range(len(self.grids))):
             nx, ny = ti.static(self.grids[g].grid)
             first = ti.static(self.grids[g].first_particle)
+            # each spring once: the six springs from a particle towards +offsets ...
             ti.loop_config(serialize=self.serial_forces)
             for k in range(nx * ny):
                 p = first + k
+                i, j = k % nx, k // nx
+                xp, vp = x[p], v[p]
+                for h in ti.static(range(len(GRID_OFFSETS) // 2)):
+                    di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+                    f = ti.Vector.zero(self.dtype, 3)
+                    if 0 <= i + di < nx and 0 <= j + dj < ny:
+                        q = p + dj * nx + di
+                        f = self._spring_on_first(self._grid_spring[g, 2 * h], xp, x[q], vp, v[q])
+                    self._grid_force[p, h] = f
+            # ... then each particle gathers its twelve: +f from its own, -f from its neighbours'
+            ti.loop_config(serialize=self.serial_forces)
+            for k in range(nx * ny):
+                p = first + k
+                i, j = k % nx, k // nx
                 f = ti.Vector.zero(self.dtype, 3)
-                if self.inv_mass[p] > 0:
-                    i, j = k % nx, k // nx
-                    xp, vp = x[p], v[p]
-                    # a runtime loop over the stencil: the same speed as unrolled, a twelfth of the code
-                    if ti.static(self.unroll_stencil):
-                        for o in ti.static(range(len(GRID_OFFSETS))):
-                            di, dj = ti.static(GRID_OFFSETS[o][0], GRID_OFFSETS[o][1])
-                            if 0 <= i + di < nx and 0 <= j + dj < ny:
-                                q = p + dj * nx + di
-                                f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
-                    else:  # a twelfth of the code, about 1.4x the time on the CPU
-                        for o in range(ti.static(len(GRID_OFFSETS))):
-                            di, dj = _grid_offset(o)
-                            if 0 <= i + di < nx and 0 <= j + dj < ny:
-                                q = p + dj * nx + di
-                                f += self._spring_on_first(self._grid_spring[g, o], xp, x[q], vp, v[q])
+                for h in ti.static(range(len(GRID_OFFSETS) // 2)):
+                    di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+                    f += self._grid_force[p, h]
+                    if 0 <= i - di < nx and 0 <= j - dj < ny:
+                        f -= self._grid_force[p - dj * nx - di, h]
                 a[p] = self._free_acceleration(x, v, p, f, t)
         if ti.static(self.n_loose > 0):
             ti.loop_config(serialize=self.serial_forces)
