@@ -350,7 +350,12 @@ class ParticleSystem:
 
     @ti.func
     def _spring_on_first(self, spring, xi, xj, vi, vj):
-        """Force of a spring with damper on its first end [N]; none for coincident ends."""
+        """Force of a spring record with damper on its first end [N]."""
+        return self._spring_force(spring.rest, spring.ks * spring.k_scale, spring.kd, xi, xj, vi, vj)
+
+    @ti.func
+    def _spring_force(self, rest, stiffness, kd, xi, xj, vi, vj):
+        """Force on ``i`` of a spring (``stiffness``: ks, or ks / l0 for strain) with damper; none for coincident ends."""
         d = xj - xi
         length2 = d.norm_sqr()
         f = ti.Vector.zero(self.dtype, 3)
@@ -358,8 +363,7 @@ class ParticleSystem:
             inv_length = ti.rsqrt(length2)  # the one square root of the spring
             r = d * inv_length
             # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0
-            f = (spring.ks * spring.k_scale * (length2 * inv_length - spring.rest)
-                 + spring.kd * (vj - vi).dot(r)) * r
+            f = (stiffness * (length2 * inv_length - rest) + kd * (vj - vi).dot(r)) * r
         return f
 
     @ti.func
@@ -391,6 +395,13 @@ class ParticleSystem:
             nx, ny = ti.static(self.grids[g].grid)
             first = ti.static(self.grids[g].first_particle)
             # each spring once: the six springs from a particle towards +offsets ...
+            # the cloth's six spring records, read once for the loop (it cannot know that the force
+            # stores below leave them alone)
+            table = ti.Matrix.zero(self.dtype, ti.static(len(GRID_OFFSETS) // 2), 4)
+            for h in ti.static(range(len(GRID_OFFSETS) // 2)):
+                record = self._grid_spring[g, 2 * h]
+                table[h, 0], table[h, 1] = record.rest, record.ks
+                table[h, 2], table[h, 3] = record.kd, record.k_scale
             ti.loop_config(serialize=self.serial_forces)
             for k in range(nx * ny):
                 p = first + k
@@ -401,7 +412,8 @@ class ParticleSystem:
                     f = ti.Vector.zero(self.dtype, 3)
                     if 0 <= i + di < nx and 0 <= j + dj < ny:
                         q = p + dj * nx + di
-                        f = self._spring_on_first(self._grid_spring[g, 2 * h], xp, x[q], vp, v[q])
+                        f = self._spring_force(table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                               xp, x[q], vp, v[q])
                     self._grid_force[p, h] = f
             # ... then each particle gathers its twelve: +f from its own, -f from its neighbours'
             ti.loop_config(serialize=self.serial_forces)
