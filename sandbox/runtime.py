@@ -18,6 +18,12 @@ class BackendError(RuntimeError):
     """The requested Taichi backend is not available on this machine."""
 
 
+#: Taichi's own IR optimisation passes. A compiled step is one large kernel, and those passes
+#: grow faster than its size: on the cape (2-core VM, cold cache) the first frame compiles in
+#: 1.4 s without them against 6.1 s with them, RK4 in 3.7 s against 25 s, for a step 181 -> 214 us
+#: slower by at most a fifth (LLVM still optimises; the 128x128 cloth runs as fast either way).
+ADVANCED_OPTIMIZATION = False
+
 _current: tuple[str, str] | None = None  # (requested arch, precision)
 generation = 0  # bumped whenever the runtime is reset; fields of older generations are gone
 
@@ -90,7 +96,8 @@ def _supported(arch) -> bool:
 def _start(archs, precision: str) -> str:
     with _quiet_stdout():  # ti.init prints "[Taichi] Starting on arch=..."
         ti.init(arch=archs if len(archs) > 1 else archs[0], default_fp=getattr(ti, precision),
-                default_ip=ti.i32, log_level=ti.WARN, random_seed=0)
+                default_ip=ti.i32, log_level=ti.WARN, random_seed=0,
+                advanced_optimization=ADVANCED_OPTIMIZATION)
     return backend()
 
 

@@ -55,8 +55,6 @@ class CompiledStep:
         #: the substep loop inside the kernel (serial), or one launch per step (parallel)
         self.frame_mode = self.system.serial_forces
         self.has_constraints = bool(self.solver)
-        # four inlined force evaluations with an unrolled stencil take 40 s to compile (RK4, the cape)
-        self.system.unroll_stencil = self.integrator.evaluations <= 2
 
     # -- the parts, in order ------------------------------------------------------------
 

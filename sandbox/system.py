@@ -80,23 +80,6 @@ class ForceTerm:
                 a[p] += self.acceleration(x, v, p, t)
 
 
-@ti.func
-def _grid_offset(o):
-    """``GRID_OFFSETS[o][:2]`` by arithmetic (a dynamically indexed local table breaks SPIR-V)."""
-    group, r = o // 4, o % 4
-    sign = 1 - 2 * (r % 2)
-    di, dj = 0, 0
-    if group == 1:  # shear: (1, 1), (-1, -1), (-1, 1), (1, -1)
-        di, dj = sign * (1 if r < 2 else -1), sign
-    else:           # structural (k = 1) and bending (k = 2): (k, 0), (-k, 0), (0, k), (0, -k)
-        k = 1 + group // 2
-        if r < 2:
-            di = sign * k
-        else:
-            dj = sign * k
-    return di, dj
-
-
 def _threads() -> int:
     """CPU threads this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
@@ -169,9 +152,6 @@ class ParticleSystem:
         record = ti.types.struct(i=ti.i32, j=ti.i32, rest=fp, ks=fp, kd=fp, k_scale=fp)
         self.springs = record.field(shape=s)
         self.rest_length, self.ks, self.kd = self.springs.rest, self.springs.ks, self.springs.kd
-        #: unroll the grid stencil in kernels compiled from now on: faster, but twelve copies of the
-        #: spring per force evaluation (compiled steps of methods with many evaluations turn it off)
-        self.unroll_stencil = True
         self._env = ti.field(fp, 4)  # gravity x, y, z [m/s^2] and drag [N s/m]: runtime values
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
         runtime.write(self._set_env)

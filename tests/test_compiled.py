@@ -55,9 +55,8 @@ def test_grid_path_equals_general_path_and_the_taichi_example():
     scene = sandbox.load_scene(small_cloth())
     arrays = build_arrays(scene)
     results = []
-    for grid, unroll in ((True, True), (True, False), (False, True)):
+    for grid in (True, False):
         system = ParticleSystem(arrays, scene.gravity, 0.0, grid=grid)
-        system.unroll_stencil = unroll   # the stencil unrolled, or a runtime loop (methods like RK4)
         assert bool(system.grids) == grid
         x, v = perturbed(system)
         system.eval_acceleration(system.x, system.v, system.a)
