@@ -105,8 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
                                       "Left drag grabs the cloth, right drag orbits, space pauses, r resets, "
                                       "i switches the integrator, p pins; the panel lists every control.")
     view.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH", help="window size (1280x720)")
-    view.add_argument("--fps", type=_positive(float, most=1000), default=60.0,
-                      help="display frames per second (60)")
+    view.add_argument("--fps", type=_positive(float, most=1000), default=None,
+                      help="display frames per second, fixed (default: 60, or 30, 20, ... while the display "
+                           "cannot keep up, so that time still runs at wall-clock speed)")
     view.add_argument("--paused", action="store_true", help="start paused")
     view.add_argument("--state-dump", type=Path, metavar="FILE",
                       help="write the viewer's state as JSON here on exit and on SIGUSR1 (for scripts/tests)")
@@ -214,6 +215,8 @@ def _view(args) -> int:
     from .runner import Runner
     from .viewer.window import ViewerWindow, check_display
 
+    adaptive = args.fps is None  # without --fps, a slow display shows every m-th frame of 60 fps
+    args.fps = 60.0 if adaptive else args.fps
     scene = _on_frames(args, _load(args))
     for option, path in (("--state-dump", args.state_dump), ("--screenshot", args.screenshot)):
         folder = path.parent if path is not None else None
@@ -224,7 +227,7 @@ def _view(args) -> int:
     sim = _simulation(args, scene)
     window = ViewerWindow(size=args.size, fps=args.fps, state_dump=args.state_dump, screenshot=args.screenshot,
                           quit_after=args.quit_after, paused=args.paused)
-    Runner(sim, window, fps=args.fps).run()
+    Runner(sim, window, fps=args.fps, adaptive=adaptive).run()
     return EXIT_OK
 
 

@@ -28,6 +28,7 @@ A backend is any object with these methods:
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 
@@ -77,10 +78,13 @@ class Runner:
         interaction: grab, drag and pin particles (:mod:`sandbox.interaction`).
     """
 
-    def __init__(self, simulation: Simulation, backend, fps: float = 60.0, frames: int | None = None):
+    def __init__(self, simulation: Simulation, backend, fps: float = 60.0, frames: int | None = None,
+                 adaptive: bool = False):
         self.simulation = simulation
         self.backend = backend
         self.fps = float(fps)
+        #: the display may show every m-th frame of ``fps`` (see :meth:`follow_display`)
+        self.adaptive, self.base_fps, self.every = adaptive, float(fps), 1
         self.frames = frames
         self.frame = 0
         self.paused = False
@@ -184,6 +188,21 @@ class Runner:
         self.simulation.dt = frame_dt(self.fps, float(dt))
 
     # -- pace -----------------------------------------------------------------------
+
+    def follow_display(self, frame_seconds: float) -> None:
+        """Keep real time on a display slower than ``fps`` (only with ``adaptive``).
+
+        ``frame_seconds`` is what a frame costs (its work, without waiting). The runner then
+        shows every m-th frame of the base rate, the smallest m the display keeps up with, and
+        advances m times the substeps per shown frame: simulated time stays at wall-clock
+        speed, and a frame still falls on ``k / fps`` of the base rate, so dt is unchanged.
+        """
+        if not self.adaptive or frame_seconds <= 0:
+            return
+        every = max(1, math.ceil(self.base_fps * frame_seconds * 1.1))  # 10 % headroom
+        if every != self.every:
+            self.every, self.fps = every, self.base_fps / every
+            self._pace.clear()
 
     @property
     def realtime_ratio(self) -> float | None:

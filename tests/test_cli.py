@@ -177,6 +177,21 @@ def test_runner_frames_advance_one_frame_of_substeps_each():
     assert len(backend.times) == 5 and backend.times[0] == 0.0
 
 
+def test_a_slow_display_shows_every_mth_frame_and_keeps_real_time():
+    sim = _pendulum(dt=1 / 600)
+    runner = Runner(sim, ViewerNull(), fps=60, adaptive=True)
+    assert runner.substeps == 10
+    runner.follow_display(1 / 25)                  # a frame costs 40 ms: 25 fps is the most it shows
+    assert runner.every == 3 and runner.fps == 20 and runner.substeps == 30   # 1/20 s per shown frame
+    runner.advance()
+    assert sim.time == pytest.approx(30 / 600)
+    runner.follow_display(1 / 200)                 # fast again: every frame
+    assert runner.every == 1 and runner.substeps == 10
+    fixed = Runner(_pendulum(dt=1 / 600), ViewerNull(), fps=60)   # --fps given: never adapts
+    fixed.follow_display(1 / 25)
+    assert fixed.fps == 60 and fixed.substeps == 10
+
+
 def test_divergence_is_handed_to_the_backend_and_the_last_finite_state_kept():
     sim = _pendulum(dt=0.05, integrator="explicit_euler", ks=5000.0)
     backend = Recorder(carry_on=True)

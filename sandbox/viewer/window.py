@@ -81,6 +81,8 @@ class ViewerWindow:
         self._hover: int | None = None
         self._message = ""
         self._frame_clock: list[float] = []
+        self._work: list[float] = []
+        self._slept = 0.0
         self._stats = {"energy": None, "residual": None}
         #: time of each stage of a frame (input, update, draw, panel, render + present) [s]
         self.clock = StageClock()
@@ -142,7 +144,21 @@ class ViewerWindow:
         clock.start()  # a dump or a screenshot is not part of a frame
         self.window.show()  # GGUI renders and presents here
         clock.lap("render + present")
-        self._frame_clock.append(time.perf_counter())
+        now = time.perf_counter()
+        if self._frame_clock:
+            # what a frame costs without waiting: the runner shows every m-th frame if it must
+            self._work.append(now - self._frame_clock[-1] - self._slept)
+            del self._work[:-30]
+            if len(self._work) == 30 and runner.frame % 30 == 0:
+                runner.follow_display(float(np.median(self._work)))
+        self._slept = 0.0
+        if runner.adaptive and self._frame_clock:  # frames paced at the rate the runner shows them
+            wait = self._frame_clock[-1] + 1.0 / runner.fps - now
+            if wait > 0:
+                time.sleep(wait)
+                self._slept = wait
+                now = time.perf_counter()
+        self._frame_clock.append(now)
         del self._frame_clock[:-30]
 
     def diverged(self, runner, error) -> bool:
