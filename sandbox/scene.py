@@ -714,12 +714,12 @@ def _checks(bodies: list[tuple[int, Any]], integrator, constraints: list[tuple[i
 
 def _integrator_issues(spec: str | IntegratorSpec) -> list[tuple[tuple, str]]:
     """Resolve the integrator through the registry and check its parameters against its constructor."""
-    from . import _INTEGRATORS  # the registry lives in the package, which imports this module
+    from .registry import INTEGRATORS  # (the registry imports the plugin base classes, and Taichi)
     from .plugins import PluginError
 
     name, params = (spec, {}) if isinstance(spec, str) else (spec.name, spec.params)
     try:
-        cls = _INTEGRATORS.get(name)
+        cls = INTEGRATORS.get(name)
     except PluginError as exc:
         return [(("integrator",) if isinstance(spec, str) else ("integrator", "name"), str(exc))]
     try:
@@ -775,7 +775,7 @@ def _body_issues(b: int, body) -> list[tuple[tuple, str]]:
 def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: list | None) -> list[tuple[tuple, str]]:
     """Resolve each constraint plugin, check its parameters against its ``params_model`` and, when
     every body is valid (``bodies``), against the scene with the plugin's ``check_scene``."""
-    from . import _CONSTRAINTS  # the registry lives in the package, which imports this module
+    from .registry import CONSTRAINTS  # (the registry imports the plugin base classes, and Taichi)
     from .plugins import PluginError
 
     issues = []
@@ -791,7 +791,7 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
             model, params = RelaxationSpec, {"type": "relaxation", **spec.params}
         else:
             try:
-                cls = _CONSTRAINTS.get(spec.type)
+                cls = CONSTRAINTS.get(spec.type)
             except PluginError as exc:
                 issues.append((("constraints", k, "type"), str(exc)))
                 continue

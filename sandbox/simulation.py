@@ -67,13 +67,13 @@ class Simulation:
 
     def __init__(self, scene: Scene | dict | str | Path, arch: str = "cpu", precision: str = "f32",
                  integrator=None, fused: bool | None = None):
-        from . import _INTEGRATORS
+        from .registry import INTEGRATORS
 
         self.scene = load_scene(scene, precision=precision)
         self.arch, self.precision = arch, precision
         runtime.init(arch, precision)
         self._generation = runtime.generation
-        self._registry = _INTEGRATORS
+        self._registry = INTEGRATORS
         #: run fused parts as one compiled kernel per step or frame (False: every part from Python)
         self.fused = type(self).default_fused if fused is None else bool(fused)
         self._compiled: CompiledStep | None = None
@@ -124,18 +124,18 @@ class Simulation:
         self._compiled = None
 
     def _build_solver(self) -> ConstraintSolver:
-        from . import _CONSTRAINTS
+        from .registry import CONSTRAINTS
 
         instances = []
         for k, spec in enumerate(self.scene.constraints):
             if spec.type == "relaxation":
                 continue
             try:
-                instances.append(_CONSTRAINTS.get(spec.type)(**spec.params))
+                instances.append(CONSTRAINTS.get(spec.type)(**spec.params))
             except (PluginError, TypeError, ValueError) as exc:
                 raise SceneError([SceneIssue(f"constraints[{k}]", f"cannot use '{spec.type}': {exc}")]) from None
         if self.obstacles:  # collisions come last, so no particle ends a step inside an obstacle
-            instances.append(_CONSTRAINTS.get("collision")(obstacles=self.obstacles))
+            instances.append(CONSTRAINTS.get("collision")(obstacles=self.obstacles))
         relax = self.scene.relaxation
         solver = ConstraintSolver(instances, relax.iterations, relax.tolerance, relax.method, relax.omega)
         try:

@@ -223,3 +223,12 @@ def test_drag_moves_the_grabbed_particle_to_the_target_over_the_substeps():
     assert interaction.toggle_pin(1)
     runner.advance()
     assert np.allclose(sim.positions()[1], [0.6, 0.2, 0.0], atol=1e-6)
+
+
+def test_the_command_line_starts_without_taichi_so_ctrl_c_at_start_up_is_handled():
+    # the signal handlers are installed first thing in main(); everything heavy is imported after
+    code = "import sys, sandbox.cli; print('taichi' in sys.modules, 'sandbox.simulation' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False"]
+    assert sandbox.Simulation.__module__ == "sandbox.simulation"   # names still load on first use
+    assert {"Simulation", "register_integrator", "Evaluate"} <= set(dir(sandbox))
