@@ -19,7 +19,8 @@ import sandbox
 
 def cloth(n: int, integrator: str = "symplectic_euler", iterations: int | None = None) -> dict:
     family = {"ks": 3e4, "kd": 1e4 / n, "model": "strain"}
-    scene = {"dt": 4e-2 / 128, "gravity": [0, -9.8, 0], "drag": 1.0, "integrator": integrator,
+    # dt = 4e-2 / n above 128 (the example's scaling: stiffer per length), the example's below
+    scene = {"dt": 4e-2 / max(n, 128), "gravity": [0, -9.8, 0], "drag": 1.0, "integrator": integrator,
              "bodies": [{"type": "cloth", "size": [1.0, 1.0], "resolution": [n, n], "mass": float(n * n),
                          "position": [0, 0.6, 0], "orientation": "horizontal", "pins": ["top_edge"],
                          "springs": {"structural": family, "shear": family, "bending": family}}]}
@@ -41,6 +42,8 @@ def seconds_per_step(sims: dict, steps: int, rounds: int) -> dict:
             sim.step(steps)
             ti.sync()
             samples[key].append((time.perf_counter() - t0) / steps)
+    for key, sim in sims.items():  # a blown-up state would skip the work it is timed for
+        assert sim.system.state_is_finite(), f"{key}: the state is no longer finite; the figure would be wrong"
     return {k: statistics.median(v) for k, v in samples.items()}
 
 

@@ -179,22 +179,27 @@ class Distance(Constraint):
         return c
 
     @ti.func
-    def _project_pair(self, x, k, limit, inequality):
+    def _project_pair(self, x, k, limit: ti.template(), inequality: ti.template()):
         # x_i += w_i / (w_i + w_j) C r ;  x_j -= w_j / (w_i + w_j) C r
         w = ti.static(self.system.inv_mass)
         i, j = self.ends[k][0], self.ends[k][1]
         w_sum = w[i] + w[j]
         d = x[j] - x[i]
-        length = d.norm()
-        if w_sum > 0 and length > 1e-12:
-            step = self._violation(k, length, limit, inequality) / (w_sum * length) * d
+        length2 = d.norm_sqr()
+        active = w_sum > 0 and length2 > 1e-24
+        if ti.static(inequality):  # a slack pair costs no square root and moves nothing
+            reach = limit * self.rest[k]
+            active = active and length2 > reach * reach
+        if active:
+            inv_length = ti.rsqrt(length2)
+            step = self._violation(k, length2 * inv_length, limit, inequality) * inv_length / w_sum * d
             if w[i] > 0:
                 x[i] += w[i] * step
             if w[j] > 0:
                 x[j] -= w[j] * step
 
     @ti.func
-    def _gauss_seidel(self, x, limit, inequality):
+    def _gauss_seidel(self, x, limit: ti.template(), inequality: ti.template()):
         for colour in ti.static(range(len(self.bounds) - 1)):
             ti.loop_config(serialize=self.system.serial)
             for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):
