@@ -23,7 +23,7 @@ _EXPORTS = {
     "register_integrator": "registry", "register_constraint": "registry", "integrators": "registry",
     "constraints": "registry", "integrator_class": "registry", "constraint_class": "registry",
     "integrator_plugins": "registry", "constraint_plugins": "registry",
-    "PluginError": "plugins", "PluginInfo": "plugins",
+    "PluginError": "plugins", "PluginInfo": "plugins", "Registry": "plugins",
 }
 
 __all__ = list(_EXPORTS)
