@@ -23,6 +23,10 @@ every candidate in a process of its own (started once, driven round by round),
 so no candidate shares Taichi's runtime with another. A figure, not a test:
 the machine is shared and noisy.
 
+In one process the baseline shares cloth-sandbox's Taichi runtime and its settings
+(``sandbox.runtime.ADVANCED_OPTIMIZATION`` off, which slows the example's kernel); with
+``--separate`` it runs under Taichi's defaults, as the example does: that is the fair figure.
+
 Note: run as a script, the example picks ``ti.vulkan`` whenever Taichi was built
 with Vulkan (the wheel is), which on a machine without a GPU is Mesa's lavapipe
 and several times slower than ``ti.cpu``; this benchmark runs it on ``--arch``.
@@ -86,9 +90,16 @@ def timed(run, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def make_run(label: str, arch: str, ball: bool):
-    """A function of ``steps`` that runs one candidate (in this process)."""
-    runtime.init(arch, "f32")
+def make_run(label: str, arch: str, ball: bool, own_runtime: bool = False):
+    """A function of ``steps`` that runs one candidate (in this process).
+
+    ``own_runtime``: the baseline gets ``ti.init`` as the example calls it (Taichi's defaults),
+    not cloth-sandbox's runtime, whose settings (no advanced IR optimisation) would slow it.
+    """
+    if own_runtime and label == "taichi example (baseline)":
+        ti.init(arch=getattr(ti, arch), log_level=ti.WARN)
+    else:
+        runtime.init(arch, "f32")
     if label == "taichi example (baseline)":
         substep = example_substep()
 
@@ -103,7 +114,7 @@ def make_run(label: str, arch: str, ball: bool):
 
 
 def worker(label: str, arch: str, ball: bool, steps: int, connection) -> None:
-    run = make_run(label, arch, ball)
+    run = make_run(label, arch, ball, own_runtime=True)
     timed(run, steps)  # compile and warm up
     connection.send("ready")
     while connection.recv():
