@@ -11,7 +11,7 @@ import pytest
 
 import sandbox
 from sandbox.cli import default_scene, main
-from sandbox.overrides import apply_overrides, parse_override
+from sandbox.scene.overrides import apply_overrides, parse_override
 from sandbox.runner import Runner, frame_dt, substeps_per_frame
 from sandbox.viewer.video import ViewerNull
 

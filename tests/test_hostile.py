@@ -21,7 +21,7 @@ import pytest
 import sandbox
 from sandbox import cli
 from sandbox.limits import LIMITS, Limits, memory_needed, scene_counts
-from sandbox.overrides import parse_override
+from sandbox.scene.overrides import parse_override
 from sandbox.scene import SceneError, load_scene
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import copy
 
-from .limits import LIMITS, Limits
-from .scene import SceneError, SceneIssue
-from .yamlio import YamlError, load_yaml
+from ..limits import LIMITS, Limits
+from .errors import SceneError, SceneIssue
+from ..yamlio import YamlError, load_yaml
 
 __all__ = ["parse_override", "apply_overrides"]
 
