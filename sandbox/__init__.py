@@ -18,7 +18,7 @@ _EXPORTS = {
     "Scene": "scene", "SceneError": "scene", "SceneIssue": "scene", "load_scene": "scene",
     "init": "runtime", "BackendError": "runtime",
     "Integrator": "integrator", "ExplicitRK": "integrator", "ButcherTableau": "integrator",
-    "Evaluate": "integrator", "Update": "integrator", "Once": "integrator",
+    "Evaluate": "integrator", "Differential": "integrator", "Update": "integrator", "Once": "integrator",
     "Constraint": "constraint", "ForceTerm": "system", "ParticleSystem": "system",
     "register_integrator": "registry", "register_constraint": "registry", "integrators": "registry",
     "constraints": "registry", "integrator_class": "registry", "constraint_class": "registry",

@@ -7,7 +7,7 @@ from typing import Any, Callable, ClassVar
 
 import taichi as ti
 
-__all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Update", "Once"]
+__all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Differential", "Update", "Once"]
 
 
 @dataclass(frozen=True)
@@ -18,6 +18,25 @@ class Evaluate:
     v: Any
     a: Any
     c: float = 0.0
+
+
+@dataclass(frozen=True)
+class Differential:
+    """A stage of an integrator's plan: ``df = (df/dx) dx + (df/dv) dv`` at ``(x, v, t + c dt)`` [N].
+
+    The force's Jacobian times a vector (springs, dampers, drag, and the force terms that offer it),
+    zero for pinned particles: what an implicit method's conjugate-gradient solve needs. With
+    ``definite`` (the default) the position part is symmetric negative semi-definite, so
+    ``M - dt^2 df/dx`` is positive definite (see ``ParticleSystem.force_differential``).
+    """
+
+    x: Any
+    v: Any
+    dx: Any
+    dv: Any
+    df: Any
+    c: float = 0.0
+    definite: bool = True
 
 
 @dataclass(frozen=True)
@@ -55,8 +74,9 @@ class Integrator:
 
        - **a plan** (fast: compiled into the simulation's one kernel per step
          or frame): ``plan()`` returns a list of :class:`Evaluate` (the
-         acceleration at a trial state), :class:`Update` (a ``ti.func`` applied
-         to every particle) and :class:`Once` stages that advance
+         acceleration at a trial state), :class:`Differential` (the force's
+         Jacobian times a vector, for implicit methods), :class:`Update` (a
+         ``ti.func`` applied to every particle) and :class:`Once` stages that advance
          ``system.x`` and ``system.v``. State between steps lives in fields
          (a kernel reads Python attributes once, when it compiles).
        - **a Python-level step** (slow: the simulation then runs every step
@@ -113,6 +133,9 @@ class Integrator:
         for k, stage in enumerate(self._plan):
             if isinstance(stage, Evaluate):
                 system.eval_acceleration(stage.x, stage.v, stage.a, t + stage.c * dt)
+            elif isinstance(stage, Differential):
+                system.eval_force_differential(stage.x, stage.v, stage.dx, stage.dv, stage.df, t + stage.c * dt,
+                                               stage.definite)
             else:
                 self._run_stage(k, dt)
 
@@ -123,6 +146,10 @@ class Integrator:
             if ti.static(isinstance(self._plan[k], Evaluate)):
                 self.system.accelerations(self._plan[k].x, self._plan[k].v, self._plan[k].a,
                                           t + self._plan[k].c * dt)
+            elif ti.static(isinstance(self._plan[k], Differential)):
+                self.system.force_differential(self._plan[k].x, self._plan[k].v, self._plan[k].dx,
+                                               self._plan[k].dv, self._plan[k].df, t + self._plan[k].c * dt,
+                                               ti.static(self._plan[k].definite))
             else:
                 self._stage(k, dt)
 

@@ -36,6 +36,9 @@ SERIAL_FORCE_PARTICLES = 4096
 #: (128x128 cloth, 2-core VM: 492 us a step serially, 690 us in parallel)
 SERIAL_CPU_THREADS = 2
 
+# the spring passes: accelerations, the force's exact differential, its definite part
+FORCE, DIFFERENTIAL, DEFINITE = 0, 1, 2
+
 # what ParticleSystem._upload fills
 STATE, SPRINGS, TOPOLOGY = 1, 2, 4
 
@@ -329,11 +332,6 @@ class ParticleSystem:
     # -- forces ---------------------------------------------------------------
 
     @ti.func
-    def _spring_on_first(self, spring, xi, xj, vi, vj):
-        """Force of a spring record with damper on its first end [N]."""
-        return self._spring_force(spring.rest, spring.ks * spring.k_scale, spring.kd, xi, xj, vi, vj)
-
-    @ti.func
     def _spring_force(self, rest, stiffness, kd, xi, xj, vi, vj):
         """Force on ``i`` of a spring (``stiffness``: ks, or ks / l0 for strain) with damper; none for coincident ends."""
         d = xj - xi
@@ -347,6 +345,46 @@ class ParticleSystem:
         return f
 
     @ti.func
+    def _spring_differential(self, rest, stiffness, kd, xi, xj, vi, vj, dxi, dxj, dvi, dvj, definite: ti.template()):
+        """The change of :meth:`_spring_force` on ``i`` for the changes ``dx``, ``dv`` of both ends [N].
+
+        With ``d = x_j - x_i``, ``L = |d|``, ``r = d / L``, ``u = v_j - v_i`` and ``dd`` the part of
+        ``dx_j - dx_i`` across ``r``: ``k ((r.dd_along) r + (1 - l0 / L) dd)`` from the spring,
+        ``kd (r.du) r`` from the damper's velocity and ``kd / L ((u.dd) r + (u.r) dd)`` from its turning
+        direction. ``definite`` drops the last term and clamps ``1 - l0 / L`` at zero (a compressed
+        spring), which makes the position part symmetric negative semi-definite (Choi and Ko 2002), as a
+        conjugate-gradient solve needs.
+        """
+        d = xj - xi
+        length2 = d.norm_sqr()
+        df = ti.Vector.zero(self.dtype, 3)
+        if length2 > 1e-24:
+            inv_length = ti.rsqrt(length2)
+            r = d * inv_length
+            ddx, ddv = dxj - dxi, dvj - dvi
+            along = r.dot(ddx)
+            across = ddx - along * r
+            geometric = 1.0 - rest * inv_length
+            if ti.static(definite):
+                geometric = ti.max(geometric, 0.0)
+            df = stiffness * (along * r + geometric * across) + kd * r.dot(ddv) * r
+            if ti.static(not definite):
+                u = vj - vi
+                df += kd * inv_length * (u.dot(across) * r + u.dot(r) * across)
+        return df
+
+    @ti.func
+    def _pair(self, mode: ti.template(), rest, stiffness, kd, x, v, dx, dv, i, j, xi, vi):
+        """What a spring from ``i`` to ``j`` contributes on ``i`` in pass ``mode`` (force or its change)."""
+        out = ti.Vector.zero(self.dtype, 3)
+        if ti.static(mode == FORCE):
+            out = self._spring_force(rest, stiffness, kd, xi, x[j], vi, v[j])
+        else:
+            out = self._spring_differential(rest, stiffness, kd, xi, x[j], vi, v[j], dx[i], dx[j], dv[i], dv[j],
+                                            ti.static(mode == DEFINITE))
+        return out
+
+    @ti.func
     def _free_acceleration(self, x, v, p, f, t):
         """Acceleration of particle ``p`` from the spring force ``f`` plus gravity, drag and force terms."""
         acc = ti.Vector.zero(self.dtype, 3)
@@ -358,6 +396,18 @@ class ParticleSystem:
         return acc
 
     @ti.func
+    def _free_differential(self, x, v, dx, dv, p, df, t):
+        """The change of particle ``p``'s force [N] from the springs' ``df``, drag and force terms that
+        define ``differential``; zero for a pinned particle (its motion is prescribed)."""
+        out = ti.Vector.zero(self.dtype, 3)
+        if self.inv_mass[p] > 0:
+            da = ti.Vector.zero(self.dtype, 3)
+            for term in ti.static(self.differential_terms()):
+                da += term.differential(x, v, dx, dv, p, t)
+            out = df - self._env[3] * dv[p] + self.mass[p] * da
+        return out
+
+    @ti.func
     def accelerations(self, x, v, a, t):
         """``a = a(x, v, t)`` for every particle, in a compiled step (a ``ti.func`` with its own loops).
 
@@ -365,12 +415,31 @@ class ParticleSystem:
         term; zero for pinned particles. ``x``, ``v``, ``a`` are fields of the
         shape of :attr:`x` (the integrator's own trial fields).
         """
+        self._spring_pass(FORCE, x, v, x, v, a, t)
+
+    @ti.func
+    def force_differential(self, x, v, dx, dv, df, t, definite: ti.template()):
+        """``df = (df/dx) dx + (df/dv) dv`` at the state ``(x, v)``: the force's Jacobian times a vector [N].
+
+        For implicit integrators (a Newton step solved by conjugate gradients needs only these
+        products, never the matrix). Covers springs, dampers, drag and the force terms that define
+        ``differential``; gravity has none; other terms are left explicit. Zero for pinned particles,
+        so a solve on free particles only is the filtered system of Baraff and Witkin (1998).
+        ``definite`` (compile time) keeps the position part symmetric negative semi-definite (see
+        :meth:`_spring_differential`); without it the product is the exact Jacobian's.
+        """
+        self._spring_pass(ti.static(DEFINITE if definite else DIFFERENTIAL), x, v, dx, dv, df, t)
+
+    @ti.func
+    def _spring_pass(self, mode: ti.template(), x, v, dx, dv, out, t):
+        # the springs' forces (mode FORCE: out = accelerations) or their change (out = force differential),
+        # each spring evaluated once and gathered per particle, without atomics
         if ti.static(self.n_csr_springs > 0):
             ti.loop_config(serialize=self.serial_forces)
             for s in range(self.n_csr_springs):
                 spring = self._csr[s]
-                self.spring_force[s] = self._spring_on_first(spring, x[spring.i], x[spring.j],
-                                                             v[spring.i], v[spring.j])
+                self.spring_force[s] = self._pair(mode, spring.rest, spring.ks * spring.k_scale, spring.kd,
+                                                  x, v, dx, dv, spring.i, spring.j, x[spring.i], v[spring.i])
         for g in ti.static(range(len(self.grids))):
             nx, ny = ti.static(self.grids[g].grid)
             first = ti.static(self.grids[g].first_particle)
@@ -391,9 +460,8 @@ class ParticleSystem:
                     di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
                     f = ti.Vector.zero(self.dtype, 3)
                     if 0 <= i + di < nx and 0 <= j + dj < ny:
-                        q = p + dj * nx + di
-                        f = self._spring_force(table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
-                                               xp, x[q], vp, v[q])
+                        f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                       x, v, dx, dv, p, p + dj * nx + di, xp, vp)
                     self._grid_force[p, h] = f
             # ... then each particle gathers its twelve: +f from its own, -f from its neighbours'
             ti.loop_config(serialize=self.serial_forces)
@@ -406,7 +474,7 @@ class ParticleSystem:
                     f += self._grid_force[p, h]
                     if 0 <= i - di < nx and 0 <= j - dj < ny:
                         f -= self._grid_force[p - dj * nx - di, h]
-                a[p] = self._free_acceleration(x, v, p, f, t)
+                self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
         if ti.static(self.n_loose > 0):
             ti.loop_config(serialize=self.serial_forces)
             for k in range(self.n_loose):
@@ -420,11 +488,22 @@ class ParticleSystem:
                         f += self.spring_force[s - 1]
                     else:
                         f -= self.spring_force[-s - 1]
-                a[p] = self._free_acceleration(x, v, p, f, t)
+                self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
+
+    @ti.func
+    def _finish_particle(self, mode: ti.template(), x, v, dx, dv, out, p, f, t):
+        if ti.static(mode == FORCE):
+            out[p] = self._free_acceleration(x, v, p, f, t)
+        else:
+            out[p] = self._free_differential(x, v, dx, dv, p, f, t)
 
     def fused_terms(self) -> list[ForceTerm]:
         """The force terms that compiled steps inline (in order)."""
         return [term for term in self.force_terms if is_fused_term(term)]
+
+    def differential_terms(self) -> list[ForceTerm]:
+        """The fused force terms that define ``differential`` (see :meth:`force_differential`)."""
+        return [term for term in self.fused_terms() if getattr(type(term), "differential", None) is not None]
 
     def eval_acceleration(self, x, v, a, t: float | None = None):
         """Write the acceleration of every particle at state ``(x, v)`` and time ``t`` into ``a``.
@@ -441,6 +520,14 @@ class ParticleSystem:
         for term in self.force_terms:
             if not is_fused_term(term):
                 term.add_acceleration(self, x, v, a, t)
+
+    def eval_force_differential(self, x, v, dx, dv, df, t: float | None = None, definite: bool = False):
+        """Write ``(df/dx) dx + (df/dv) dv`` at state ``(x, v)`` into ``df`` [N] (see :meth:`force_differential`)."""
+        t = self.time if t is None else t
+        key = (tuple(id(term) for term in self.fused_terms()), bool(definite))
+        if getattr(self, "_differential", None) is None or self._differential.key != key:
+            self._differential = _Differential(self, key)
+        self._differential.run(x, v, dx, dv, df, t)
 
     # -- diagnostics ----------------------------------------------------------
 
@@ -526,3 +613,19 @@ class _Evaluator:
 
     def run(self, x, v, a, t: float) -> None:
         self._run(x, v, a, t)
+
+
+@ti.data_oriented
+class _Differential:
+    """One kernel around :meth:`ParticleSystem.force_differential` for a given set of fused terms."""
+
+    def __init__(self, system, key):
+        self.system, self.key, self.definite = system, key, key[1]
+
+    @ti.kernel
+    def _run(self, x: ti.template(), v: ti.template(), dx: ti.template(), dv: ti.template(), df: ti.template(),
+             t: float):
+        self.system.force_differential(x, v, dx, dv, df, t, ti.static(self.definite))
+
+    def run(self, x, v, dx, dv, df, t: float) -> None:
+        self._run(x, v, dx, dv, df, t)

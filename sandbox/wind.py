@@ -87,3 +87,16 @@ class Wind(ForceTerm):
             u = speed * (1.0 + w[5] * g) * d
             acc = w[4] * (u - v[p])   # a = coupling (u - v)
         return acc
+
+    @ti.func
+    def differential(self, x, v, dx, dv, p, t):
+        # the change of the acceleration above for dx, dv (for implicit integrators): the gust's
+        # phase moves with x, the coupling pulls against v
+        w = ti.static(self._field)
+        da = ti.Vector.zero(w.dtype, 3)
+        if w[7] > 0:
+            d = ti.Vector([w[0], w[1], w[2]])
+            phase = w[6] * (t - d.dot(x[p]) / w[3])
+            slope = 0.6 * ti.cos(phase) + 0.924 * ti.cos(2.31 * phase + 1.0)  # dg / dphase
+            da = -w[4] * (w[5] * w[6] * slope * d.dot(dx[p]) * d + dv[p])
+        return da
