@@ -1,4 +1,4 @@
-"""The ``cloth-sandbox`` command line: view, render, validate, schema, plugins.
+"""The ``cloth-sandbox`` command line: view, render, validate, schema, plugins, and the lecture tools.
 
 Exit codes (also in the README): 0 success, 1 an internal error (a bug),
 2 a bad scene or usage (a limit exceeded included), 3 the simulation
@@ -155,6 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
                              description="List the available integrators and constraints, with a one-line "
                                          "description and where each comes from.")
     plugins.set_defaults(func=_plugins)
+
+    from .lectures.commands import add_commands  # stability, energy, ...: sandbox/lectures/
+    add_commands(sub, overrides, _positive)
     return parser
 
 

@@ -1,0 +1,99 @@
+"""The lecture commands of ``cloth-sandbox``: ``stability`` (more to come in this module).
+
+:func:`add_commands` adds them to the main parser; each returns an exit code of
+:mod:`sandbox.cli` and raises what ``cli._run`` turns into the documented codes.
+"""
+
+import argparse
+import sys
+from pathlib import Path
+
+__all__ = ["add_commands"]
+
+
+def _integrator_list(text: str) -> str:
+    # syntax only: the registry (and Taichi) is not imported while parsing; names resolve at run time
+    names = [part.strip() for part in text.split(",")]
+    if any(not name for name in names):
+        raise argparse.ArgumentTypeError(f"expected comma-separated integrator ids such as "
+                                         f"explicit_euler,symplectic_euler,rk4; got '{text}'")
+    return text
+
+
+def add_commands(sub, overrides, positive) -> None:
+    """Add the lecture commands to ``sub`` (the main parser's subparsers).
+
+    Args:
+        overrides: the parent parser with ``--set``, ``--limit`` and ``--debug``.
+        positive: :func:`sandbox.cli._positive`, the positive-number argument type.
+    """
+    from ..runtime import ARCHS, PRECISIONS
+
+    lecture = argparse.ArgumentParser(add_help=False)
+    lecture.add_argument("scenes", nargs="*", type=Path, metavar="SCENE",
+                         help="scene files (YAML); default: the built-in cape scene")
+    lecture.add_argument("--integrators", type=_integrator_list, metavar="A,B,...",
+                         help="comma-separated integrator ids (default: every registered integrator)")
+    lecture.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
+    lecture.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
+
+    stability = sub.add_parser(
+        "stability", parents=[lecture, overrides], help="the largest stable dt of each integrator",
+        description="Find the largest stable time step of each integrator by bisection: the state stays "
+                    "finite and the energy bounded over the duration. An integrator whose largest "
+                    "surviving step shrinks as the run gets longer is reported unstable at every dt, "
+                    "with its energy growth per step at the scene's dt.")
+    stability.add_argument("--duration", type=positive(float), default=20.0, metavar="S",
+                           help="simulated seconds a stable step must survive (20)")
+    stability.add_argument("--precision", choices=PRECISIONS, default="f64",
+                           help="float precision (default f64: growth factors near 1 need it)")
+    stability.add_argument("--rel-tol", type=positive(float, most=0.5), default=1e-3, metavar="R",
+                           help="relative width of the final bracket (1e-3)")
+    stability.add_argument("--csv", type=Path, metavar="FILE.csv", help="also write the table as CSV")
+    stability.set_defaults(func=_stability)
+
+
+def _scenes(args):
+    """``(path, scene)`` for each scene argument (the cape without one), with ``--set`` and ``--dt``."""
+    from ..cli import _load, default_scene
+
+    for path in args.scenes or [default_scene()]:
+        args.scene = path  # the scene cli._run names in a SceneError
+        yield path, _load(args)
+
+
+def _stability(args) -> int:
+    from ..cli import EXIT_OK
+    from ..simulation import Simulation
+    from ..viewer.video import check_output
+    from .common import integrator_names
+    from .stability import find_stable_dt, table
+
+    names = integrator_names(args.integrators)
+    csv_path = check_output(args.csv) if args.csv else None
+    rows = []
+    for path, scene in _scenes(args):
+        results = []
+        for name in names:
+            print(f"stability: {scene.name}, {name} ...", file=sys.stderr, flush=True)
+            sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=name)
+            results.append(find_stable_dt(sim, args.duration, rel_tol=args.rel_tol))
+        print(table(results, f"{scene.name} ({path}): over {args.duration:g} s, scene dt = {scene.dt:g} s, "
+                             f"{args.precision}"))
+        rows += [(str(path), r) for r in results]
+    if csv_path is not None:
+        _write_stability_csv(csv_path, rows)
+        print(f"wrote {csv_path}")
+    return EXIT_OK
+
+
+def _write_stability_csv(path: Path, rows) -> None:
+    import csv
+
+    with open(path, "w", newline="") as f:
+        out = csv.writer(f)
+        out.writerow(["scene", "integrator", "largest_stable_dt_s", "unstable_at_every_dt", "scene_dt_s",
+                      "energy_growth_per_step", "duration_s", "trials", "bounded"])
+        for scene, r in rows:
+            out.writerow([scene, r.integrator, "" if r.dt is None else repr(r.dt), int(r.dt is None),
+                          repr(r.scene_dt), repr(r.growth), repr(r.duration), r.trials, int(r.bounded)])
