@@ -1,4 +1,4 @@
-"""The lecture commands of ``cloth-sandbox``: ``stability`` (more to come in this module).
+"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``.
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
 :mod:`sandbox.cli` and raises what ``cli._run`` turns into the documented codes.
@@ -52,6 +52,23 @@ def add_commands(sub, overrides, positive) -> None:
     stability.add_argument("--csv", type=Path, metavar="FILE.csv", help="also write the table as CSV")
     stability.set_defaults(func=_stability)
 
+    energy = sub.add_parser(
+        "energy", parents=[lecture, overrides], help="energy over time per integrator (plot, CSV)",
+        description="Run the scene once per integrator (same dt, same start) and plot kinetic, "
+                    "gravitational, spring and total energy over time, with the energy dampers and drag "
+                    "removed, accumulated: total + dissipated stays constant to the integrator's accuracy. "
+                    "The plot needs matplotlib: pip install 'cloth-sandbox[plots]'.")
+    energy.add_argument("-o", "--output", type=Path, metavar="OUT.png",
+                        help="the plot (default: energy.png, or none when only --csv is given)")
+    energy.add_argument("--csv", type=Path, metavar="FILE.csv",
+                        help="one row per sample: integrator, dt, time and every term")
+    energy.add_argument("--duration", type=positive(float), default=6.0, metavar="S",
+                        help="simulated seconds (6)")
+    energy.add_argument("--samples", type=positive(int), default=400, metavar="N",
+                        help="samples per integrator (400)")
+    energy.add_argument("--precision", choices=PRECISIONS, default="f64", help="float precision (default f64)")
+    energy.set_defaults(func=_energy)
+
 
 def _scenes(args):
     """``(path, scene)`` for each scene argument (the cape without one), with ``--set`` and ``--dt``."""
@@ -97,3 +114,42 @@ def _write_stability_csv(path: Path, rows) -> None:
         for scene, r in rows:
             out.writerow([scene, r.integrator, "" if r.dt is None else repr(r.dt), int(r.dt is None),
                           repr(r.scene_dt), repr(r.growth), repr(r.duration), r.trials, int(r.bounded)])
+
+
+def _energy(args) -> int:
+    from ..cli import EXIT_OK
+    from ..simulation import Simulation
+    from ..viewer.video import check_output
+    from .common import DEFAULT_COMPARISON, integrator_names, require
+    from .energy import plot, record_energy, write_csv
+
+    names = integrator_names(args.integrators, DEFAULT_COMPARISON)
+    output = args.output if args.output is not None or args.csv is not None else Path("energy.png")
+    if output is not None:
+        require("matplotlib", "plots", "the energy plot")  # before anything runs
+    for target in (output, args.csv):
+        if target is not None:
+            check_output(target)
+    for path, scene in _scenes(args):
+        series = []
+        for name in names:
+            sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=name)
+            series.append(record_energy(sim, args.duration, args.samples))
+            s = series[-1]
+            end = f"diverged at t = {s.diverged:.4g} s" if s.diverged is not None else f"{args.duration:g} s"
+            print(f"{scene.name}: {name:<18} {end:<24} total + dissipated drifted by {s.budget_drift():.3g} J")
+        plot_path, csv_path = (_per_scene(t, path, args) for t in (output, args.csv))
+        if plot_path is not None:
+            plot(plot_path, series, f"{scene.name}: energy, dt = {scene.dt:g} s")
+            print(f"wrote {plot_path}")
+        if csv_path is not None:
+            write_csv(csv_path, series)
+            print(f"wrote {csv_path}")
+    return EXIT_OK
+
+
+def _per_scene(target, path, args):
+    """The output for this scene: ``target`` itself for one scene, else ``target`` with the scene's stem."""
+    if target is None or len(args.scenes) <= 1:
+        return target
+    return target.with_name(f"{target.stem}_{Path(path).stem}{target.suffix}")

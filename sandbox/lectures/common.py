@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-__all__ = ["integrator_names", "DEFAULT_COMPARISON"]
+from ..viewer.video import OutputError
+
+__all__ = ["integrator_names", "DEFAULT_COMPARISON", "require", "MissingExtra"]
 
 #: the lecture's four: the one that explodes, the two that stay bounded, the accurate one
 DEFAULT_COMPARISON = ("explicit_euler", "symplectic_euler", "rk4", "verlet")
@@ -33,3 +35,18 @@ def integrator_names(text: str | None, default=None) -> list[str]:
     for name in names:
         INTEGRATORS.get(name)  # unknown: a PluginError naming the known ones
     return names
+
+
+def require(module: str, extra: str, what: str):
+    """Import an optional dependency, or raise :class:`MissingExtra` naming the extra that installs it."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise MissingExtra(f"{what} needs the optional package '{module}': pip install "
+                           f"'cloth-sandbox[{extra}]'") from None
+
+
+class MissingExtra(OutputError):
+    """An optional extra (``plots``, ``usd``, ``ray``) is not installed; the command exits 4."""
