@@ -1,4 +1,4 @@
-"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``.
+"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``export``.
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
 :mod:`sandbox.cli` and raises what ``cli._run`` turns into the documented codes.
@@ -68,6 +68,28 @@ def add_commands(sub, overrides, positive) -> None:
                         help="samples per integrator (400)")
     energy.add_argument("--precision", choices=PRECISIONS, default="f64", help="float precision (default f64)")
     energy.set_defaults(func=_energy)
+
+    export = sub.add_parser(
+        "export", parents=[overrides], help="write the simulated mesh per frame (OBJ, USD)",
+        description="Simulate a scene and write its meshes for a renderer elsewhere: --format obj writes "
+                    "one OBJ per frame into a folder (normals, UVs for the checker, springs of particle "
+                    "bodies as lines), --format usd one USD file with a time sample per frame (needs "
+                    "usd-core: pip install 'cloth-sandbox[usd]').")
+    export.add_argument("scene", nargs="?", type=Path, help="scene file (YAML); default: the built-in cape")
+    export.add_argument("-o", "--output", type=Path, metavar="DIR|FILE.usd",
+                        help="obj: a new or empty folder (default: the scene's name); usd: the file "
+                             "(default: the scene's name with .usd)")
+    export.add_argument("--format", choices=("obj", "usd"), default="obj", help="obj (default) or usd")
+    export.add_argument("--integrator", metavar="NAME", help="integrator id instead of the scene's")
+    export.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
+    export.add_argument("--duration", type=positive(float), default=6.0, metavar="S", help="simulated seconds (6)")
+    export.add_argument("--fps", type=positive(float, most=1000), default=30.0, metavar="N",
+                        help="frames per second (30)")
+    export.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
+    export.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
+    export.add_argument("--overwrite", action="store_true",
+                        help="obj: use a folder that is not empty (its frame_*.obj are replaced)")
+    export.set_defaults(func=_export)
 
 
 def _scenes(args):
@@ -153,3 +175,33 @@ def _per_scene(target, path, args):
     if target is None or len(args.scenes) <= 1:
         return target
     return target.with_name(f"{target.stem}_{Path(path).stem}{target.suffix}")
+
+
+def _export(args) -> int:
+    from ..cli import EXIT_OK, _load, _on_frames, default_scene
+    from ..runner import substeps_per_frame
+    from ..simulation import Simulation
+    from ..viewer.video import check_frames_dir, check_output
+    from .export_mesh import FORMATS, mesh_parts
+
+    writer_class = FORMATS[args.format]
+    stem = (args.scene or default_scene()).stem
+    if args.format == "obj":
+        target = check_frames_dir(args.output or Path(stem), overwrite=args.overwrite)
+    else:
+        from .common import require
+
+        require("pxr", "usd", "USD export")  # before anything is simulated
+        target = check_output(args.output or Path(stem + writer_class.suffix))
+    scene = _on_frames(args, _load(args))
+    sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=args.integrator)
+    writer = writer_class(target, mesh_parts(sim.system), args.fps, overwrite=args.overwrite)
+    args.kept = lambda: f"{writer.written} frames were written ({args.format})"  # for a divergence
+    frames = max(1, round(args.duration * args.fps))
+    for k in range(frames):
+        writer.frame(k, sim.time, sim.positions())
+        if k + 1 < frames:
+            sim.step(substeps_per_frame(args.fps, sim.dt, k + 1))
+            sim.check_divergence()
+    print(f"wrote {writer.close()} ({frames} frames, {frames / args.fps:g} s at {args.fps:g} fps)")
+    return EXIT_OK
