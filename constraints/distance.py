@@ -69,6 +69,7 @@ class Distance(Constraint):
 
     params_model = DistanceParams
     uses_x_start = False
+    methods = ("gauss_seidel", "jacobi")
 
     def __init__(self, springs="all", body=None, pairs=None, max_stretch=None):
         params = DistanceParams(springs=springs, body=body, pairs=pairs, max_stretch=max_stretch)
@@ -76,16 +77,16 @@ class Distance(Constraint):
         self.body, self.pairs, self.max_stretch = params.body, params.pairs, params.max_stretch
 
     @classmethod
-    def check_scene(cls, params: dict, bodies: list) -> list[tuple[tuple, str]]:
+    def check_scene(cls, params: DistanceParams, bodies: list) -> list[tuple[tuple, str]]:
         counts = [b.count if hasattr(b, "count") else len(b.particles) for b in bodies]
         n, issues = sum(counts), []
-        for k, pair in enumerate(params.get("pairs") or []):
+        for k, pair in enumerate(params.pairs or []):
             for end, index in enumerate(pair):
                 if index >= n:
                     issues.append((("pairs", k, end), f"particle index {index} out of range (the scene has {n})"))
             if pair[0] == pair[1]:
                 issues.append((("pairs", k), "a distance pair needs two distinct particles"))
-        body = params.get("body")
+        body = params.body
         names = [b.name for b in bodies if b.name]
         if isinstance(body, int) and body >= len(bodies):
             issues.append((("body",), f"body index {body} out of range (the scene has {len(bodies)})"))
@@ -119,8 +120,8 @@ class Distance(Constraint):
             keep &= in_body
         return arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep]
 
-    def bind(self, system) -> None:
-        super().bind(system)
+    def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
+        super().bind(system, method, omega)
         pairs, rest = self._select(system.arrays)
         colours = colour_pairs(pairs, system.n)
         order = np.argsort(colours, kind="stable")
@@ -133,7 +134,7 @@ class Distance(Constraint):
         if self.count:
             ends, lengths = pairs.astype(np.int32), system.to_float(rest)
             runtime.write(lambda: self._load(ends, lengths))
-        if self.relaxation == "jacobi":
+        if self.method == "jacobi":
             self._bind_jacobi(system, pairs)
 
     def _bind_jacobi(self, system, pairs):
@@ -242,7 +243,7 @@ class Distance(Constraint):
     def relax(self, dt):
         if ti.static(self.count > 0):
             limit, inequality = ti.static(self._limit())
-            if ti.static(self.relaxation == "jacobi"):
+            if ti.static(self.method == "jacobi"):
                 self._jacobi(self.system.x, limit, inequality)
             else:
                 self._gauss_seidel(self.system.x, limit, inequality)

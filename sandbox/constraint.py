@@ -8,8 +8,8 @@ One step of a :class:`~sandbox.Simulation` is the recipe
    any repulsion :class:`~sandbox.system.ForceTerm`, are seen by every stage);
 3. **project**: the positions after the step, ``x_free``, are moved onto the
    constraints by iterated relaxation (every constraint, in scene order,
-   obstacles last, ``iterations`` times or until the residual is below the
-   tolerance), then friction;
+   obstacle collision last, ``iterations`` times or until the residual is below
+   the tolerance), then friction;
 4. **fix velocities**: ``v += (x - x_free) / dt``.
 
 Step 4 is PBD's ``v = (x_new - x_start) / dt`` for symplectic Euler (whose
@@ -37,13 +37,17 @@ class Constraint:
     2. The constructor takes the constraint's scene parameters as keywords.
        Optionally set ``params_model`` to a pydantic model of them: scenes
        are then checked against it on load, with file positions in errors.
-    3. ``bind(system)`` is called once: call ``super().bind(system)``,
-       allocate fields there, and add any :class:`~sandbox.system.ForceTerm`
-       (a repulsion force) to ``system.force_terms`` so every acceleration
-       evaluation sees it. Before it, the solver sets ``relaxation``
-       (``"gauss_seidel"`` or ``"jacobi"``) and ``omega`` (Jacobi
-       over-relaxation).
-    4. Write the parts of a step either as ``ti.func`` methods (fast: set
+    3. ``methods`` names the relaxation methods the constraint offers
+       (``"gauss_seidel"``: corrections applied at once; ``"jacobi"``:
+       corrections averaged per particle, applied after the pass); a scene
+       asking for another is refused with a message that says so.
+    4. ``bind(system, method, omega)`` is called once, with the scene's
+       relaxation method (one of ``methods``) and Jacobi over-relaxation
+       ``omega``: call ``super().bind(system, method, omega)`` (it sets
+       ``self.system``, ``self.method`` and ``self.omega``), allocate fields
+       there, and add any :class:`~sandbox.system.ForceTerm` (a repulsion
+       force) to ``system.force_terms`` so every acceleration evaluation sees it.
+    5. Write the parts of a step either as ``ti.func`` methods (fast: set
        ``fused = True``; the simulation compiles them into its one kernel
        per step or frame, and the Python-level methods below come for free):
 
@@ -53,19 +57,20 @@ class Constraint:
          constraint, race-free (colour the constraints, or gather Jacobi
          corrections per particle) so results are the same bit for bit, run
          to run; pinned particles (``inv_mass == 0``) never move;
-       - ``finish(dt, x_start, x_free)``: once after the passes (friction);
-         ``x_start`` holds the positions at the start of the step, ``x_free``
-         those after the integrator, before projection;
+       - ``finish(dt, x_start)``: once after the passes (friction);
+         ``x_start`` holds the positions at the start of the step (set
+         ``uses_x_start = False`` if it is never read);
        - ``worst()``: returns the largest remaining violation [m];
 
        or as Python-level methods that launch their own kernels (slow: the
        simulation then runs every step from Python): ``begin_step(system, t,
        dt)``, ``project(system, dt)`` (one pass), ``finish_step(system, dt,
-       x_start, x_free)``, ``residual(system)``.
-    5. Optionally, the class method ``check_scene(params, bodies)`` returns
+       x_start)``, ``residual(system)``.
+    6. Optionally, the class method ``check_scene(params, bodies)`` returns
        ``(key path inside the entry, message)`` pairs for parameters that do
        not fit the scene (an index out of range), so ``validate`` reports
-       them with their line before anything is built.
+       them with their line before anything is built. ``params`` is the
+       validated ``params_model`` instance (the raw mapping without a model).
     """
 
     name: ClassVar[str] = ""
@@ -74,11 +79,11 @@ class Constraint:
     fused: ClassVar[bool] = False
     #: False when ``finish`` never reads ``x_start`` (the solver then skips copying it)
     uses_x_start: bool = True
-    relaxation: str = "gauss_seidel"
-    omega: float = 1.0
+    #: the relaxation methods this constraint implements
+    methods: ClassVar[tuple[str, ...]] = ("gauss_seidel",)
 
-    def bind(self, system) -> None:
-        self.system = system
+    def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
+        self.system, self.method, self.omega = system, method, float(omega)
 
     # -- the fused parts (ti.funcs; the defaults do nothing) ------------------------
 
@@ -91,7 +96,7 @@ class Constraint:
         pass
 
     @ti.func
-    def finish(self, dt, x_start: ti.template(), x_free: ti.template()):
+    def finish(self, dt, x_start: ti.template()):
         pass
 
     @ti.func
@@ -110,10 +115,10 @@ class Constraint:
         if self.fused:
             self._relax(dt)
 
-    def finish_step(self, system, dt: float, x_start, x_free) -> None:
+    def finish_step(self, system, dt: float, x_start) -> None:
         """Called once after the relaxation passes."""
         if self.fused:
-            self._finish(dt, x_start, x_free)
+            self._finish(dt, x_start)
 
     def residual(self, system) -> float:
         """The largest remaining violation [m]."""
@@ -128,8 +133,8 @@ class Constraint:
         self.relax(dt)
 
     @ti.kernel
-    def _finish(self, dt: float, x_start: ti.template(), x_free: ti.template()):
-        self.finish(dt, x_start, x_free)
+    def _finish(self, dt: float, x_start: ti.template()):
+        self.finish(dt, x_start)
 
     @ti.kernel
     def _worst(self) -> float:
@@ -137,7 +142,7 @@ class Constraint:
 
     @classmethod
     def check_scene(cls, params: dict, bodies: list) -> list[tuple[tuple, str]]:
-        """Problems of ``params`` against the scene's (valid) bodies; none by default."""
+        """Problems of ``params`` (validated) against the scene's (valid) bodies; none by default."""
         return []
 
     @classmethod
@@ -155,7 +160,8 @@ class ConstraintSolver:
         iterations: passes over all constraints per step.
         tolerance: stop early once :meth:`residual` is at most this [m]; 0
             runs every pass and reads nothing back from the device.
-        method: ``gauss_seidel`` or ``jacobi`` (handed to each constraint).
+        method: ``gauss_seidel`` or ``jacobi`` (handed to each constraint's ``bind``; every
+            constraint must offer it).
         omega: over-relaxation of averaged Jacobi corrections.
 
     Attributes:
@@ -185,8 +191,11 @@ class ConstraintSolver:
         self.x_free = ti.Vector.field(3, system.dtype, system.n)
         self._used = ti.field(ti.i32, ())
         for constraint in self.constraints:
-            constraint.relaxation, constraint.omega = self.method, self.omega
-            constraint.bind(system)
+            offered = type(constraint).methods
+            if self.method not in offered:
+                raise ValueError(f"constraint '{type(constraint).name or type(constraint).__name__}' offers "
+                                 f"only {' and '.join(offered)} relaxation, not {self.method}")
+            constraint.bind(system, self.method, self.omega)
 
     @property
     def iterations_used(self) -> int:
@@ -229,7 +238,7 @@ class ConstraintSolver:
         """After the passes: friction, then ``v += (x_projected - x_free) / dt``."""
         x, v = ti.static(self.system.x, self.system.v)
         for c in ti.static(self.constraints):
-            c.finish(dt, self.x_start, self.x_free)
+            c.finish(dt, self.x_start)
         ti.loop_config(serialize=self.system.serial)
         for p in range(self.system.n):
             v[p] += (x[p] - self.x_free[p]) / dt
@@ -275,7 +284,7 @@ class ConstraintSolver:
             if self.tolerance > 0 and self.residual(system) <= self.tolerance:
                 break
         for constraint in self.constraints:
-            constraint.finish_step(system, dt, self.x_start, self.x_free)
+            constraint.finish_step(system, dt, self.x_start)
         self._fix_velocities(system.x, system.v, 1.0 / dt)
 
     def residual(self, system) -> float:

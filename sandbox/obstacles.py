@@ -4,8 +4,8 @@ Each :class:`Obstacle` is a shape described in its own body frame plus a
 kinematic :class:`~sandbox.motion.MotionPath`. :meth:`Obstacle.state_at`
 gives the pose at a time: ``x_world = center + rotation @ q_body``. Body
 frames are aligned with the world at t = 0 (a box is axis-aligned until a
-turning motion turns it). The collision kernels live in the constraint
-plugin ``constraints.collision``; the numpy :meth:`Obstacle.signed_distance`
+turning motion turns it). The collision kernels live beside this module,
+in :mod:`sandbox.collision`; the numpy :meth:`Obstacle.signed_distance`
 here is the same geometry for tests, tools and the viewer.
 """
 

@@ -23,7 +23,6 @@ INTEGRATORS = Registry("integrator", Integrator, {
 
 CONSTRAINTS = Registry("constraint", Constraint, {
     "distance": "constraints.distance:Distance",
-    "collision": "constraints.collision:Collision",
 }, group="cloth_sandbox.constraints")
 
 register_integrator = INTEGRATORS.register

@@ -9,11 +9,13 @@ import numpy as np
 
 from . import runtime
 from .build import build_arrays
+from .collision import Collision
 from .constraint import ConstraintSolver
 from .integrator import Integrator
 from .motion import Kinematics, PinDriver, pin_groups
 from .obstacles import obstacles_from_scene
 from .plugins import PluginError
+from .registry import CONSTRAINTS, INTEGRATORS
 from .scene import Scene, SceneError, SceneIssue, load_scene
 from .step import CompiledStep
 from .system import ParticleSystem, is_fused_term
@@ -67,8 +69,6 @@ class Simulation:
 
     def __init__(self, scene: Scene | dict | str | Path, arch: str = "cpu", precision: str = "f32",
                  integrator=None, fused: bool | None = None):
-        from .registry import INTEGRATORS
-
         self.scene = load_scene(scene, precision=precision)
         self.arch, self.precision = arch, precision
         runtime.init(arch, precision)
@@ -124,8 +124,6 @@ class Simulation:
         self._compiled = None
 
     def _build_solver(self) -> ConstraintSolver:
-        from .registry import CONSTRAINTS
-
         instances = []
         for k, spec in enumerate(self.scene.constraints):
             if spec.type == "relaxation":
@@ -135,7 +133,7 @@ class Simulation:
             except (PluginError, TypeError, ValueError) as exc:
                 raise SceneError([SceneIssue(f"constraints[{k}]", f"cannot use '{spec.type}': {exc}")]) from None
         if self.obstacles:  # collisions come last, so no particle ends a step inside an obstacle
-            instances.append(CONSTRAINTS.get("collision")(obstacles=self.obstacles))
+            instances.append(Collision(self.obstacles))
         relax = self.scene.relaxation
         solver = ConstraintSolver(instances, relax.iterations, relax.tolerance, relax.method, relax.omega)
         try:

@@ -357,8 +357,42 @@ def test_scene_errors_point_at_constraint_keys(tmp_path):
                                                      "period": 1.0}}]}]})
 
 
-def test_builtin_constraints_are_registered():
-    assert {"distance", "collision"} <= set(sandbox.constraints())
+def test_builtin_constraints_are_registered_and_collision_is_core():
+    assert "distance" in sandbox.constraints() and "collision" not in sandbox.constraints()
+    sim = sandbox.Simulation(SCENES / "cloth_on_sphere.yaml")
+    assert type(sim.solver.constraints[-1]).__name__ == "Collision"   # added last, by the core
+
+
+FLOOR = """import taichi as ti
+
+import sandbox
+
+
+@ti.data_oriented
+class Floor(sandbox.Constraint):
+    \"\"\"Particles stay above y = 0 (one method only: Gauss-Seidel).\"\"\"
+
+    fused, uses_x_start = True, False
+
+    @ti.func
+    def relax(self, dt):
+        for p in range(self.system.n):
+            if self.system.inv_mass[p] > 0 and self.system.x[p][1] < 0.0:
+                self.system.x[p][1] = 0.0
+"""
+
+
+def test_a_constraint_offering_one_method_is_refused_the_other_and_runs_with_its_own(tmp_path):
+    (tmp_path / "floor.py").write_text(FLOOR)
+    scene = {"dt": 0.01, "bodies": [{"type": "particles", "particles": [{"position": [0.0, 0.5, 0.0]}]}],
+             "constraints": [{"type": str(tmp_path / "floor.py")}, {"type": "relaxation", "method": "jacobi"}]}
+    with pytest.raises(sandbox.SceneError, match=r"constraints\[0\]\.type: constraint '.*floor.py' offers only "
+                                                 r"gauss_seidel relaxation, not jacobi"):
+        load_scene(scene)
+    scene["constraints"][1]["method"] = "gauss_seidel"
+    sim = sandbox.Simulation(scene, precision="f64")
+    sim.step(100)   # falls 0.5 m in 0.32 s, then rests on the floor
+    assert sim.positions()[0, 1] == 0.0 and abs(sim.velocities()[0, 1]) < 0.1
 
 
 @pytest.mark.parametrize("name", ["hanging_cloth", "cloth_on_sphere", "cloth_on_ground", "rope", "cape"])

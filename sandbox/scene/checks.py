@@ -126,11 +126,11 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
     issues = []
     relaxations = [k for k, spec in constraints if spec.type == "relaxation"]
     issues += [(("constraints", k, "type"), "only one 'relaxation' entry is allowed") for k in relaxations[1:]]
+    method = "gauss_seidel"
     for k, spec in constraints:
-        if spec.type == "collision":
-            issues.append((("constraints", k, "type"), "obstacle collision is added automatically for the "
-                           "scene's 'obstacles' (set stiffness, friction and margin there); remove this entry"))
-            continue
+        if spec.type == "relaxation":
+            method = spec.params.get("method", method)
+    for k, spec in constraints:
         cls = None
         if spec.type == "relaxation":
             model, params = RelaxationSpec, {"type": "relaxation", **spec.params}
@@ -141,9 +141,13 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
                 issues.append((("constraints", k, "type"), str(exc)))
                 continue
             model, params = getattr(cls, "params_model", None), spec.params
+            if method not in cls.methods:
+                issues.append((("constraints", k, "type"),
+                               f"constraint '{spec.type}' offers only {' and '.join(cls.methods)} relaxation, "
+                               f"not {method} (set the relaxation method to {cls.methods[0]})"))
         if model is not None:
             try:
-                model.model_validate(params)
+                params = model.model_validate(params)
             except ValidationError as exc:
                 for error in exc.errors():
                     known = ["type", *sorted(name for name in model.model_fields if name != "type")]

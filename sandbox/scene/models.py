@@ -250,7 +250,7 @@ Body = Annotated[Union[ParticlesBody, ClothBody], Field(discriminator="type")]
 
 
 class _ObstacleSpec(_Spec):
-    """Collision parameters shared by every obstacle (see :mod:`constraints.collision`)."""
+    """Collision parameters shared by every obstacle (see :mod:`sandbox.collision`)."""
 
     name: str | None = Field(None, description="shown in the viewer")
     stiffness: NonNegativeFloat = Field(

@@ -27,31 +27,36 @@ affected).
 import numpy as np
 import taichi as ti
 
-from sandbox import Constraint, ForceTerm, register_constraint, runtime
-from sandbox.obstacles import BOX, CAPSULE, PLANE, SPHERE
+from . import runtime
+from .constraint import Constraint
+from .obstacles import BOX, CAPSULE, PLANE, SPHERE
+from .system import ForceTerm
 
 __all__ = ["Collision"]
 
 
-@register_constraint("collision")
 @ti.data_oriented
 class Collision(Constraint, ForceTerm):
     """Collision with the scene's obstacles: repulsion force, projection, Coulomb friction.
 
-    Added by the simulation when the scene has obstacles (the core builds the
-    :class:`~sandbox.obstacles.Obstacle` list and passes it in).
+    A core part, not a plugin: the simulation adds it, last, when the scene has obstacles
+    (it builds the :class:`~sandbox.obstacles.Obstacle` list and passes it in). Each particle
+    is pushed out of each obstacle on its own, so Gauss–Seidel and Jacobi passes are the same.
 
     Args:
         obstacles: :class:`~sandbox.obstacles.Obstacle` objects.
     """
+
+    name = "collision"
+    methods = ("gauss_seidel", "jacobi")
 
     def __init__(self, obstacles=()):
         self.obstacles = list(obstacles)
 
     # -- set-up ---------------------------------------------------------------
 
-    def bind(self, system) -> None:
-        super().bind(system)
+    def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
+        super().bind(system, method, omega)
         obs, fp = self.obstacles, system.dtype
         m = max(len(obs), 1)
         self.count = len(obs)
@@ -231,7 +236,7 @@ class Collision(Constraint, ForceTerm):
                                 self.contact[p] = o
 
     @ti.func
-    def finish(self, dt, x_start: ti.template(), x_free: ti.template()):
+    def finish(self, dt, x_start: ti.template()):
         x = ti.static(self.system.x)
         if ti.static(self.has_friction):  # (contacts are recorded only with friction)
             ti.loop_config(serialize=self.system.serial)
