@@ -152,6 +152,18 @@ class Interaction:
                    self._restore_inv_mass > 0.0)
         self.grabbed, self.target, self._held_from = None, None, None
 
+    def hold_paused(self) -> None:
+        """While paused: put the grabbed particle on :attr:`target` at rest; nothing else moves.
+
+        The next frame's drag then starts from where the particle is shown, so resuming
+        moves it smoothly instead of in one jump from where it was grabbed.
+        """
+        if self.grabbed is None or np.array_equal(self.target, self._held_from):
+            return
+        self.simulation.system.set_particle(self.grabbed, self.target, np.zeros(3))
+        self._held_from = self.target.copy()
+        self.simulation.integrator.reset()  # Verlet's history must not remember the old place
+
     def step_frame(self, substeps: int) -> None:
         """Advance ``substeps`` steps, moving the grabbed particle towards :attr:`target`.
 

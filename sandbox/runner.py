@@ -128,6 +128,7 @@ class Runner:
         """One frame's substeps (none while paused, unless a single step was requested)."""
         if self.paused and not self._step_requested:
             self._pace.clear()
+            self.interaction.hold_paused()  # a particle dragged while paused follows the mouse
             return
         self._step_requested = False
         try:

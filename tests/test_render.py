@@ -192,12 +192,13 @@ def _frame_buffer(size=(64, 48)):
     window = _window("test", size, show=False)
     try:
         canvas, scene, camera = window.get_canvas(), window.get_scene(), ti.ui.Camera()
-        OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera).apply(camera)
+        view = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
+        view.apply(camera)
         renderer = SceneRenderer(sim)
         renderer.update()
         for _ in range(2):
             scene.set_camera(camera)
-            renderer.draw(scene, DrawOptions(), np.array(sim.scene.camera.position))
+            renderer.draw(scene, DrawOptions(), view, size[1])
             canvas.set_background_color(BACKGROUND)
             canvas.scene(scene)
             buffer = window.get_image_buffer_as_numpy()

@@ -19,6 +19,7 @@ import pytest
 
 from sandbox.scene import CameraSpec
 from sandbox.viewer.camera import OrbitCamera
+from sandbox.viewer.window import PANEL_WIDTH
 
 pytestmark = pytest.mark.skipif(not (shutil.which("Xvfb") and shutil.which("xdotool")),
                                 reason="needs Xvfb and xdotool")
@@ -137,6 +138,7 @@ def viewer(display, tmp_path):
 
 def _pixel(point):
     camera = OrbitCamera.framing(np.zeros(3), np.ones(3), CameraSpec(**CAMERA))
+    camera.shift = -PANEL_WIDTH  # the window centres the scene beside its panel
     return camera, camera.project(point, WIDTH, HEIGHT)
 
 

@@ -23,6 +23,9 @@ class OrbitCamera:
 
     ``yaw = pitch = 0`` puts the eye on the +z side looking towards -z, the
     front of a vertical cloth. ``fov`` is the vertical field of view [deg].
+    ``shift`` slides the picture sideways so the target appears at that
+    horizontal position in [-1, 1] (0: the middle; the window's panel covers
+    the right, so it shows the target at ``-PANEL_WIDTH``, the middle of the rest).
     """
 
     target: np.ndarray
@@ -30,6 +33,7 @@ class OrbitCamera:
     yaw: float = 0.0
     pitch: float = 0.0
     fov: float = 45.0
+    shift: float = 0.0
 
     @classmethod
     def framing(cls, lo, hi, spec=None) -> OrbitCamera:
@@ -50,16 +54,30 @@ class OrbitCamera:
 
     # -- pose -----------------------------------------------------------------------
 
-    def eye(self) -> np.ndarray:
+    def _orbit_eye(self) -> np.ndarray:
         cp = math.cos(self.pitch)
         return self.target + self.distance * np.array(
             [cp * math.sin(self.yaw), math.sin(self.pitch), cp * math.cos(self.yaw)])
 
+    def _slide(self, aspect: float) -> np.ndarray:
+        # eye and look-at point move together along `right`: the target lands at x = shift
+        _, right, _ = self.basis()
+        return -self.shift * self.distance * math.tan(math.radians(self.fov) / 2) * aspect * right
+
+    def eye(self, aspect: float = 16 / 9) -> np.ndarray:
+        """The eye [m] (with ``shift``, it depends on the view's width / height ``aspect``)."""
+        eye = self._orbit_eye()
+        return eye + self._slide(aspect) if self.shift else eye
+
     def basis(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Unit ``forward``, ``right`` and ``up`` vectors of the view."""
-        forward = _unit(self.target - self.eye())
+        forward = _unit(self.target - self._orbit_eye())
         right = _unit(np.cross(forward, WORLD_UP))
         return forward, right, np.cross(right, forward)
+
+    def metres_per_pixel(self, height_px: int) -> float:
+        """Size of a pixel at the target's depth [m]: draws a radius in pixels."""
+        return 2 * self.distance * math.tan(math.radians(self.fov) / 2) / max(height_px, 1)
 
     def orbit(self, dyaw: float, dpitch: float) -> None:
         """Turn about the target [rad]."""
@@ -83,12 +101,12 @@ class OrbitCamera:
         forward, right, up = self.basis()
         h = math.tan(math.radians(self.fov) / 2)
         d = forward + (2 * u - 1) * h * aspect * right + (2 * v - 1) * h * up
-        return self.eye(), _unit(d)
+        return self.eye(aspect), _unit(d)
 
     def project(self, point, width: int, height: int) -> tuple[float, float]:
         """Pixel ``(column, row)`` of a world point, row 0 at the top (as X and xdotool count)."""
         forward, right, up = self.basis()
-        rel = np.asarray(point, dtype=np.float64) - self.eye()
+        rel = np.asarray(point, dtype=np.float64) - self.eye(width / height)
         depth = rel @ forward
         h = math.tan(math.radians(self.fov) / 2)
         x = (rel @ right) / (depth * h * width / height)
@@ -102,9 +120,10 @@ class OrbitCamera:
         s = (np.asarray(through, dtype=np.float64) - eye) @ forward / (d @ forward)
         return eye + s * d
 
-    def apply(self, camera) -> None:
-        """Pose a ``ti.ui.Camera``."""
-        camera.position(*self.eye())
-        camera.lookat(*self.target)
+    def apply(self, camera, aspect: float = 16 / 9) -> None:
+        """Pose a ``ti.ui.Camera`` for a view of width / height ``aspect``."""
+        slide = self._slide(aspect) if self.shift else 0.0
+        camera.position(*(self._orbit_eye() + slide))
+        camera.lookat(*(self.target + slide))
         camera.up(*WORLD_UP)
         camera.fov(self.fov)

@@ -14,6 +14,7 @@ import numpy as np
 import taichi as ti
 
 from ..build import STRUCTURAL
+from .shapes import obstacle_mesh
 
 __all__ = ["DrawOptions", "SceneRenderer", "StageClock", "scene_bounds", "image_into"]
 
@@ -27,6 +28,15 @@ SPRING_COLOUR = (0.70, 0.72, 0.78)
 MARKER_COLOUR = (1.0, 1.0, 0.2)
 OBSTACLE_COLOUR = (0.55, 0.58, 0.62)
 GROUND_COLOUR = (0.32, 0.34, 0.33)
+GRID_COLOUR = (0.45, 0.47, 0.46)
+#: the lights, relative to the camera (right, up, back) in camera distances, and their colours: a
+#: strong key light above and to the left, a dim fill from the right that keeps the shadow sides
+#: readable, and a little ambient light; together they keep a white square under 1 and folds visible
+KEY_LIGHT = ((-1.2, 2.0, 0.6), (0.80, 0.78, 0.74))
+FILL_LIGHT = ((1.5, 0.3, 0.2), (0.28, 0.30, 0.34))
+AMBIENT = (0.22, 0.22, 0.24)
+#: drawn radii [px] (constant on screen, so a lone particle is visible at any distance)
+PARTICLE_PX, LOOSE_PARTICLE_PX, PIN_PX, MARKER_PX = 2.5, 6.0, 4.0, 7.0
 
 
 @dataclass
@@ -127,13 +137,12 @@ class SceneRenderer:
         spacing = float(np.median(structural)) if len(structural) else 0.0
         lo, hi = scene_bounds(simulation)
         size = float(np.linalg.norm(hi - lo)) or 1.0
+        self.spacing = spacing
         self.radius = spacing * 0.22 if spacing > 0 else size * 0.01
         self.n_pinned = 0
         self._build_mesh(size)
 
     def _build_mesh(self, extent: float):
-        from .shapes import obstacle_mesh
-
         points, normals, colours, owner = [], [], [], []
         self.obstacles = getattr(self.simulation, "obstacles", None) or []
         for k, obstacle in enumerate(self.obstacles):
@@ -146,6 +155,7 @@ class SceneRenderer:
             owner.append(np.full(len(corners), k, np.int32))
         #: corners of the obstacles at the start of the soup; the cloths' corners follow
         self.n_obstacle_corners = sum(len(o) for o in owner)
+        self._build_grid(extent)
         self.n_corners = self.n_obstacle_corners + 3 * self.n_triangles
         m, c = max(self.n_obstacle_corners, 1), max(self.n_corners, 1)
         self.obstacle_body = ti.Vector.field(3, ti.f32, m)
@@ -169,6 +179,26 @@ class SceneRenderer:
         self._moving = [k for k, o in enumerate(self.obstacles) if o.moving]
         for k, obstacle in enumerate(self.obstacles):
             self._set_pose(k, 0.0)
+
+    def _build_grid(self, extent: float) -> None:
+        # lines on every plane every 0.25 m (or a tenth of the scene), so the ground shows where things are
+        segments = []
+        for obstacle in self.obstacles:
+            if obstacle.type != "plane":
+                continue
+            p, _, _ = obstacle_mesh(obstacle, extent)   # the square drawn for the plane, body frame
+            u, v = (p[1] - p[0]) / 2, (p[3] - p[0]) / 2
+            half = float(np.linalg.norm(u))
+            u, v = u / half, v / half
+            step = max(0.25, 0.1 * extent)
+            lift = 1e-3 * extent * obstacle.axis  # just above the surface
+            for a in np.arange(-np.floor(half / step), np.floor(half / step) + 1) * step:
+                segments += [obstacle.center + lift + a * u - half * v, obstacle.center + lift + a * u + half * v,
+                             obstacle.center + lift + a * v - half * u, obstacle.center + lift + a * v + half * u]
+        self.n_grid = len(segments)
+        self.grid = ti.Vector.field(3, ti.f32, max(self.n_grid, 2))
+        if self.n_grid:
+            self.grid.from_numpy(np.array(segments, np.float32))
 
     def _cloth_colours(self):
         checker, plain = [], []
@@ -243,25 +273,31 @@ class SceneRenderer:
 
     # -- drawing ------------------------------------------------------------------------
 
-    def draw(self, scene, options: DrawOptions, eye, marker=None) -> None:
+    def draw(self, scene, options: DrawOptions, camera, height_px: int, marker=None) -> None:
         """Add the simulation to a ``ti.ui.Scene`` (call :meth:`update` first).
 
         Args:
             scene: the GGUI scene, camera already set.
             options: what to draw.
-            eye: camera position [m], where the head light sits.
+            camera: the :class:`~sandbox.viewer.camera.OrbitCamera` (the lights sit relative to it).
+            height_px: the view's height [px], for radii in pixels.
             marker: a point to highlight [m] (the particle under the mouse), or None.
         """
-        scene.ambient_light((0.35, 0.35, 0.38))
-        scene.point_light(pos=tuple(float(c) for c in eye), color=(0.85, 0.85, 0.85))
-        scene.point_light(pos=(float(eye[0]) + 5.0, float(eye[1]) + 10.0, float(eye[2]) - 3.0),
-                          color=(0.35, 0.35, 0.35))
+        forward, right, up = camera.basis()
+        eye = camera.target - camera.distance * forward
+        scene.ambient_light(AMBIENT)
+        for (r, u, b), colour in (KEY_LIGHT, FILL_LIGHT):
+            pos = eye + camera.distance * (r * right + u * up - b * forward)
+            scene.point_light(pos=tuple(float(c) for c in pos), color=colour)
+        px = camera.metres_per_pixel(height_px)
         # one draw call for the solid soup: the obstacles, then the cloths when shown
         cloth = self.n_triangles and options.mesh
         count = self.n_obstacle_corners + (3 * self.n_triangles if cloth else 0)
         if count:
             scene.mesh(self.mesh_pos, normals=self.mesh_normal, vertex_count=count, two_sided=True,
                        per_vertex_color=self.mesh_checker if options.checker else self.mesh_plain)
+        if self.n_grid:
+            scene.lines(self.grid, width=1.0, color=GRID_COLOUR, vertex_count=self.n_grid)
         if self.n_triangles and options.wireframe:
             scene.mesh(self.pos, indices=self.triangle_indices, color=(0.08, 0.08, 0.08), show_wireframe=True)
         if self.n_springs:
@@ -270,19 +306,20 @@ class SceneRenderer:
             else:
                 for body in self.loose:  # free-form bodies always show their springs
                     if body.spring_count:
-                        scene.lines(self.pos, width=1.0, indices=self.spring_indices, color=SPRING_COLOUR,
+                        scene.lines(self.pos, width=2.0, indices=self.spring_indices, color=SPRING_COLOUR,
                                     index_offset=2 * body.first_spring, index_count=2 * body.spring_count)
         if options.particles:
-            scene.particles(self.pos, radius=self.radius, per_vertex_color=self.colour)
-        else:
-            for body in self.loose:
-                scene.particles(self.pos, radius=self.radius, per_vertex_color=self.colour,
-                                index_offset=body.first_particle, index_count=body.particle_count)
+            scene.particles(self.pos, radius=max(self.radius, PARTICLE_PX * px), per_vertex_color=self.colour)
+        for body in self.loose:
+            scene.particles(self.pos, radius=LOOSE_PARTICLE_PX * px, per_vertex_color=self.colour,
+                            index_offset=body.first_particle, index_count=body.particle_count)
         if options.pins and self.n_pinned:
-            scene.particles(self.pinned, radius=self.radius * 1.6, color=PIN_COLOUR, index_count=self.n_pinned)
+            # no bigger than a third of the cloth's spacing: a pinned edge stays a row of dots
+            radius = min(PIN_PX * px, 0.33 * self.spacing) if self.spacing > 0 else PIN_PX * px
+            scene.particles(self.pinned, radius=radius, color=PIN_COLOUR, index_count=self.n_pinned)
         if marker is not None:
             self.marker[0] = ti.Vector([float(c) for c in marker])
-            scene.particles(self.marker, radius=self.radius * 2.0, color=MARKER_COLOUR)
+            scene.particles(self.marker, radius=MARKER_PX * px, color=MARKER_COLOUR)
 
 
 @ti.kernel

@@ -7,6 +7,7 @@ import math
 import os
 import signal
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -21,22 +22,62 @@ from .video import _window, image_from_buffer
 __all__ = ["ViewerWindow", "DisplayError", "CONTROLS"]
 
 PANEL_WIDTH = 0.30  # fraction of the window on the right that belongs to the panel
+#: Dear ImGui's built-in font (inside GGUI): ProggyClean, 13 px high, 7 px a character
+CHAR_PX = 7
+#: the panel's window padding on both sides and its scroll bar [px]
+PANEL_MARGIN_PX = 30
+#: rows kept for status lines (paused, can't keep up, a message): the rows below never move
+STATUS_ROWS = 7
+#: camera speeds while a key is held: orbit [rad/s], pan [view heights/s], zoom [e-folds/s]
+ORBIT_SPEED, PAN_SPEED, ZOOM_SPEED = 1.5, 0.45, 1.5
+
+#: the render modes: key (GGUI delivers letters; Taichi 1.7 sends no event for digits), option, label
+RENDER_KEYS = (("m", "mesh", "cloth"), ("o", "particles", "particles"), ("l", "springs", "springs"),
+               ("f", "wireframe", "wireframe"))
 
 #: shown in the panel and the README
 CONTROLS = (
-    ("left drag", "grab the particle under the mouse and drag it"),
+    ("left drag", "grab the particle under the mouse and drag it (also while paused)"),
     ("right drag", "orbit the camera (shift + right drag or middle drag: pan)"),
     ("w / s", "zoom in / out; arrow keys orbit, shift + arrows pan"),
     ("space", "pause / resume"),
     ("n", "single step (one frame) while paused"),
-    ("r", "reset the scene"),
+    ("r", "reset the scene and the panel's sliders (the camera stays)"),
     ("i", "next integrator (live, the cloth keeps moving)"),
     ("p", "pin / unpin the particle under the mouse"),
     ("g", "wind on / off"),
-    ("1 2 3 4", "cloth / particles / springs / wireframe"),
+    (" ".join(k for k, _, _ in RENDER_KEYS), " / ".join(label for _, _, label in RENDER_KEYS)),
     ("c", "reset the camera"),
+    ("h", "hide / show this panel"),
     ("esc", "quit"),
 )
+
+
+def wrap(text: str, width: int, indent: int = 0) -> list[str]:
+    """``text`` in lines of at most ``width`` characters, continuation lines indented by ``indent``."""
+    width = max(width, indent + 8)
+    return textwrap.wrap(text, width, subsequent_indent=" " * indent, break_on_hyphens=False) or [""]
+
+
+def panel_columns(window_width: int) -> int:
+    """Characters of the built-in font that fit on one row of the panel."""
+    return max(16, int((PANEL_WIDTH * window_width - PANEL_MARGIN_PX) // CHAR_PX))
+
+
+def controls_lines(columns: int) -> list[str]:
+    """The controls help, wrapped to the panel: ``keys  what``, continuations under ``what``."""
+    keys = max(len(k) for k, _ in CONTROLS)
+    lines = []
+    for k, what in CONTROLS:
+        lines += wrap(f"{k:>{keys}}  {what}", columns, keys + 2)
+    return lines
+
+
+def status_lines(columns: int, paused: bool, behind: str, message: str) -> list[tuple[str, tuple]]:
+    """The panel's status block: at least :data:`STATUS_ROWS` rows whatever is shown, so no row moves."""
+    rows = [("paused" if paused else "", (1.0, 0.85, 0.3)), (behind, (1.0, 0.5, 0.2))]
+    rows += [(line, (1.0, 0.35, 0.35)) for line in wrap(message, columns)] if message else []
+    return rows + [("", (1.0, 1.0, 1.0))] * (STATUS_ROWS - len(rows))
 
 
 class DisplayError(BackendError):
@@ -84,6 +125,7 @@ class ViewerWindow:
         self._work: list[float] = []
         self._slept = 0.0
         self._stats = {"energy": None, "residual": None}
+        self._last_input: float | None = None
         #: time of each stage of a frame (input, update, draw, panel, render + present) [s]
         self.clock = StageClock()
 
@@ -97,16 +139,36 @@ class ViewerWindow:
         print("compiling kernels…", file=sys.stderr, flush=True)
         self.window = _window(f"cloth-sandbox: {sim.scene.name or 'scene'}", self.size, show=True, fps=self.fps)
         self.canvas = self.window.get_canvas()
+        self._show_compiling()
         self.scene = self.window.get_scene()
         self.ti_camera = ti.ui.Camera()
         self.home = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
+        self.home.shift = self._view_shift()
         self.camera = OrbitCamera(**vars(self.home))
         self.renderer = SceneRenderer(sim)
         self.wind_speed_max = max(3.0 * sim.wind.speed, 10.0)
-        self.dt_range = (sim.scene.dt * 0.1, sim.scene.dt * 4.0)
+        self.dt_range = (sim.dt * 0.1, sim.dt * 4.0)
+        #: what ``r`` puts the panel's sliders back to: the values the simulation started with
+        solver = getattr(sim, "solver", None)
+        self.initial = {"dt": sim.dt, "drag": sim.system.drag, "wind": sim.wind.enabled,
+                        "wind_speed": sim.wind.speed,
+                        "iterations": getattr(solver, "iterations", None) if solver else None}
         if self.state_dump is not None and hasattr(signal, "SIGUSR1"):
             signal.signal(signal.SIGUSR1, self._on_dump_signal)
             self._dump_requested = True  # the first dump says the window is up and SIGUSR1 is safe
+
+    def _show_compiling(self) -> None:
+        # the first frame compiles the step and the renderer's kernels (seconds): say so in the window
+        h = self.size[1]
+        with self.window.get_gui().sub_window("cloth-sandbox", 0.35, 0.45, 0.30, min(0.2, 60 / h)) as w:
+            w.text("compiling kernels…")
+            w.text("the first frame takes a few seconds")
+        self.canvas.set_background_color(BACKGROUND)
+        self.window.show()
+
+    def _view_shift(self) -> float:
+        # the scene is centred in the part of the window the panel leaves free
+        return -PANEL_WIDTH if self.show_panel else 0.0
 
     def is_open(self) -> bool:
         return self.window.running and not self._quit
@@ -117,8 +179,9 @@ class ViewerWindow:
         self._handle_events(runner)
         self._handle_mouse(runner)
         self._handle_held_keys()
+        self.camera.shift = self._view_shift()
         clock.lap("input")
-        self.camera.apply(self.ti_camera)
+        self.camera.apply(self.ti_camera, self._aspect())
         self.scene.set_camera(self.ti_camera)
         self.renderer.update()
         clock.lap("update")
@@ -127,7 +190,7 @@ class ViewerWindow:
             marker = runner.interaction.target
         elif self._hover is not None:
             marker = runner.interaction.position(self._hover)
-        self.renderer.draw(self.scene, self.options, self.camera.eye(), marker)
+        self.renderer.draw(self.scene, self.options, self.camera, self.size[1], marker)
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")
@@ -202,32 +265,54 @@ class ViewerWindow:
                     p = self._under_mouse(runner)
                     if p is not None:
                         interaction.grab(p)
-            elif key == ti.ui.SPACE:
-                runner.toggle_pause()
-            elif key == "n":
-                runner.request_step()
-            elif key == "r":
-                runner.reset()
-                self._message = ""
-            elif key == "i":
-                self._next_integrator(runner)
-            elif key == "p":
-                p = interaction.grabbed if interaction.grabbed is not None else self._under_mouse(runner)
-                if p is not None:
-                    interaction.toggle_pin(p)
-            elif key == "g":
-                runner.simulation.wind.enabled = not runner.simulation.wind.enabled
-            elif key in ("1", "2", "3", "4"):
-                name = ("mesh", "particles", "springs", "wireframe")[int(key) - 1]
-                setattr(self.options, name, not getattr(self.options, name))
-            elif key == "c":
-                self.camera = OrbitCamera(**vars(self.home))
-            elif key == "h":
-                self.show_panel = not self.show_panel
-            elif key == ti.ui.ESCAPE:
-                self._quit = True
+            elif key in self._keys:
+                self._keys[key](runner)
         if ti.ui.LMB in releases:
             interaction.release()
+
+    @property
+    def _keys(self) -> dict:
+        """What each key GGUI delivers does (see :data:`CONTROLS`)."""
+        keys = {
+            ti.ui.SPACE: lambda runner: runner.toggle_pause(),
+            "n": lambda runner: runner.request_step(),
+            "r": self.reset,
+            "i": self._next_integrator,
+            "p": self._toggle_pin,
+            "g": self._toggle_wind,
+            "c": lambda runner: self.reset_camera(),
+            "h": lambda runner: setattr(self, "show_panel", not self.show_panel),
+            ti.ui.ESCAPE: lambda runner: setattr(self, "_quit", True),
+        }
+        for key, option, _ in RENDER_KEYS:
+            keys[key] = lambda runner, option=option: setattr(self.options, option,
+                                                              not getattr(self.options, option))
+        return keys
+
+    def reset(self, runner) -> None:
+        """``r``: the scene back to t = 0 and the panel's sliders to their start; the camera stays."""
+        sim, initial = runner.simulation, self.initial
+        runner.reset()
+        sim.dt = initial["dt"]
+        runner.interaction.scale_springs(1.0, 1.0)
+        sim.system.drag = initial["drag"]
+        sim.wind.enabled, sim.wind.speed = initial["wind"], initial["wind_speed"]
+        if initial["iterations"] is not None:
+            sim.solver.iterations = initial["iterations"]
+        self._message = ""
+
+    def reset_camera(self) -> None:
+        self.camera = OrbitCamera(**vars(self.home))
+
+    def _toggle_pin(self, runner) -> None:
+        interaction = runner.interaction
+        p = interaction.grabbed if interaction.grabbed is not None else self._under_mouse(runner)
+        if p is not None:
+            interaction.toggle_pin(p)
+
+    @staticmethod
+    def _toggle_wind(runner) -> None:
+        runner.simulation.wind.enabled = not runner.simulation.wind.enabled
 
     def _handle_mouse(self, runner) -> None:
         window, interaction = self.window, runner.interaction
@@ -252,19 +337,20 @@ class ViewerWindow:
         self._hover = self._under_mouse(runner)
 
     def _handle_held_keys(self) -> None:
+        # speeds per second of wall-clock time, whatever the frame rate (a frame's gap capped at 0.1 s)
+        now = time.perf_counter()
+        elapsed = min(now - self._last_input, 0.1) if self._last_input is not None else 0.0
+        self._last_input = now
         window, cam = self.window, self.camera
-        step = 1.5 / max(self.fps, 1.0)  # rad (or view heights) per frame while a key is held
-        shift = window.is_pressed(ti.ui.SHIFT)
-        dx = (window.is_pressed(ti.ui.RIGHT) - window.is_pressed(ti.ui.LEFT)) * step
-        dy = (window.is_pressed(ti.ui.UP) - window.is_pressed(ti.ui.DOWN)) * step
-        if shift:
-            cam.pan(-dx * 0.3, -dy * 0.3)
+        dx = window.is_pressed(ti.ui.RIGHT) - window.is_pressed(ti.ui.LEFT)
+        dy = window.is_pressed(ti.ui.UP) - window.is_pressed(ti.ui.DOWN)
+        if window.is_pressed(ti.ui.SHIFT):
+            cam.pan(-dx * PAN_SPEED * elapsed, -dy * PAN_SPEED * elapsed)
         else:
-            cam.orbit(-dx, dy)
-        if window.is_pressed("w"):
-            cam.zoom(1.0 - step)
-        if window.is_pressed("s"):
-            cam.zoom(1.0 + step)
+            cam.orbit(-dx * ORBIT_SPEED * elapsed, dy * ORBIT_SPEED * elapsed)
+        zoom = window.is_pressed("s") - window.is_pressed("w")
+        if zoom:
+            cam.zoom(math.exp(zoom * ZOOM_SPEED * elapsed))
 
     def _next_integrator(self, runner) -> None:
         import sandbox
@@ -287,33 +373,33 @@ class ViewerWindow:
             self._stats["energy"] = sim.energy()["total"]
             has_residual = getattr(sim, "solver", None) and hasattr(type(sim), "constraint_residual")
             self._stats["residual"] = sim.constraint_residual if has_residual else None
+        columns = panel_columns(self.window.get_window_shape()[0])
         with gui.sub_window("cloth-sandbox", 1.0 - PANEL_WIDTH, 0.0, PANEL_WIDTH, 1.0) as w:
             clock = self._frame_clock
             fps = (len(clock) - 1) / (clock[-1] - clock[0]) if len(clock) > 2 and clock[-1] > clock[0] else 0.0
-            w.text(f"{sim.scene.name or 'scene'}   t = {sim.time:.3f} s   {fps:.0f} fps")
-            w.text(f"{runner.substeps} substeps/frame   dt = {sim.dt * 1e3:.3g} ms")
-            w.text(f"integrator: {sim.integrator_name}")
-            energy = self._stats["energy"]
-            w.text(f"energy: {energy:.5g} J" if energy is not None else "energy: -")
-            if self._stats["residual"] is not None:
-                w.text(f"constraint residual: {self._stats['residual']:.3g} m")
-            if runner.behind and not runner.paused:
-                w.text(f"can't keep up: running at {runner.realtime_ratio:.2f}x real time", color=(1.0, 0.5, 0.2))
-            if self._message:
-                w.text(self._message, color=(1.0, 0.35, 0.35))
-            if runner.paused:
-                w.text("paused", color=(1.0, 0.85, 0.3))
+            energy, residual = self._stats["energy"], self._stats["residual"]
+            for line in [f"{sim.scene.name or 'scene'}   t = {sim.time:.3f} s   {fps:.0f} fps",
+                         f"{runner.substeps} substeps/frame   dt = {sim.dt * 1e3:.4g} ms",
+                         f"integrator: {sim.integrator_name}",
+                         f"energy: {energy:.5g} J" if energy is not None else "energy: -",
+                         f"constraint residual: {residual:.3g} m" if residual is not None else ""]:
+                w.text(wrap(line, columns)[0])  # short facts: one row each, whatever their values
+            behind = (f"can't keep up: {runner.realtime_ratio:.2f}x real time"
+                      if runner.behind and not runner.paused else "")
+            for text, colour in status_lines(columns, runner.paused, behind, self._message):
+                w.text(text, color=colour)
             if w.button("resume (space)" if runner.paused else "pause (space)"):
                 runner.toggle_pause()
             if w.button("single step (n)"):
                 runner.request_step()
             if w.button("reset (r)"):
-                runner.reset()
-                self._message = ""
+                self.reset(runner)
             if w.button("next integrator (i)"):
                 self._next_integrator(runner)
+            if w.button("scene dt"):
+                sim.dt = self.initial["dt"]
             dt_ms = w.slider_float("dt [ms]", sim.dt * 1e3, self.dt_range[0] * 1e3, self.dt_range[1] * 1e3)
-            if abs(dt_ms * 1e-3 - sim.dt) > 1e-12:
+            if abs(dt_ms * 1e-3 - sim.dt) > 1e-6 * sim.dt:  # the slider's float32 must not nudge dt
                 runner.set_dt(dt_ms * 1e-3)
             ks = w.slider_float("stiffness x", interaction.ks_scale, 0.05, 3.0)
             kd = w.slider_float("damping x", interaction.kd_scale, 0.0, 5.0)
@@ -327,14 +413,14 @@ class ViewerWindow:
             if solver and hasattr(solver, "iterations"):
                 solver.iterations = w.slider_int("relaxation iterations", solver.iterations, 1, 100)
             opts = self.options
-            opts.mesh = w.checkbox("cloth (1)", opts.mesh)
+            for key, option, label in RENDER_KEYS[:1]:
+                setattr(opts, option, w.checkbox(f"{label} ({key})", getattr(opts, option)))
             opts.checker = w.checkbox("checker", opts.checker)
-            opts.particles = w.checkbox("particles (2)", opts.particles)
-            opts.springs = w.checkbox("springs (3)", opts.springs)
-            opts.wireframe = w.checkbox("wireframe (4)", opts.wireframe)
+            for key, option, label in RENDER_KEYS[1:]:
+                setattr(opts, option, w.checkbox(f"{label} ({key})", getattr(opts, option)))
             opts.pins = w.checkbox("pins", opts.pins)
-            for keys, what in CONTROLS:
-                w.text(f"{keys:>10}  {what}")
+            for line in controls_lines(columns):
+                w.text(line)
 
     # -- state for tests --------------------------------------------------------------
 
@@ -369,7 +455,11 @@ class ViewerWindow:
             "wind": {"enabled": sim.wind.enabled, "speed": sim.wind.speed},
             "message": self._message,
             "window": list(self.window.get_window_shape()),
-            "camera": {"eye": self.camera.eye().tolist(), "target": self.camera.target.tolist(),
+            "panel": self.show_panel,
+            "options": dict(vars(self.options)),
+            "sliders": {"ks": interaction.ks_scale, "kd": interaction.kd_scale, "drag": sim.system.drag,
+                        "iterations": getattr(getattr(sim, "solver", None), "iterations", None)},
+            "camera": {"eye": self.camera.eye(self._aspect()).tolist(), "target": self.camera.target.tolist(),
                        "fov": self.camera.fov},
         }
         temp = self.state_dump.with_name(self.state_dump.name + ".tmp")
