@@ -52,9 +52,14 @@ class Update:
 
 @dataclass(frozen=True)
 class Once:
-    """A stage of an integrator's plan: ``func(dt)`` run once (bookkeeping in 0-d fields)."""
+    """A stage of an integrator's plan: ``func(dt)`` run once (bookkeeping in 0-d fields, a solve).
+
+    With a node ``c``, ``func(dt, t + c dt)``: for a stage that calls the system's
+    ``accelerations`` or ``force_differential`` itself (an implicit method's solver loop).
+    """
 
     func: Callable
+    c: float | None = None
 
 
 @ti.data_oriented
@@ -76,7 +81,8 @@ class Integrator:
          or frame): ``plan()`` returns a list of :class:`Evaluate` (the
          acceleration at a trial state), :class:`Differential` (the force's
          Jacobian times a vector, for implicit methods), :class:`Update` (a
-         ``ti.func`` applied to every particle) and :class:`Once` stages that advance
+         ``ti.func`` applied to every particle) and :class:`Once` stages (run once,
+         optionally at a stage time, e.g. a conjugate-gradient loop) that advance
          ``system.x`` and ``system.v``. State between steps lives in fields
          (a kernel reads Python attributes once, when it compiles).
        - **a Python-level step** (slow: the simulation then runs every step
@@ -137,7 +143,7 @@ class Integrator:
                 system.eval_force_differential(stage.x, stage.v, stage.dx, stage.dv, stage.df, t + stage.c * dt,
                                                stage.definite)
             else:
-                self._run_stage(k, dt)
+                self._run_stage(k, dt, t)
 
     @ti.func
     def advance(self, dt, t):
@@ -151,12 +157,15 @@ class Integrator:
                                                self._plan[k].dv, self._plan[k].df, t + self._plan[k].c * dt,
                                                ti.static(self._plan[k].definite))
             else:
-                self._stage(k, dt)
+                self._stage(k, dt, t)
 
     @ti.func
-    def _stage(self, k: ti.template(), dt):
+    def _stage(self, k: ti.template(), dt, t):
         if ti.static(isinstance(self._plan[k], Once)):
-            self._plan[k].func(dt)
+            if ti.static(not _timed(self._plan[k])):
+                self._plan[k].func(dt)
+            else:
+                self._plan[k].func(dt, t + self._plan[k].c * dt)
         else:
             ti.loop_config(serialize=self.system.serial)
             for p in range(self.system.n):
@@ -166,8 +175,8 @@ class Integrator:
                     self._plan[k].func(p, dt, self._plan[k].arg)
 
     @ti.kernel
-    def _run_stage(self, k: ti.template(), dt: float):
-        self._stage(k, dt)
+    def _run_stage(self, k: ti.template(), dt: float, t: float):
+        self._stage(k, dt, t)
 
     @classmethod
     def describe(cls) -> str:
@@ -272,3 +281,7 @@ class ExplicitRK(Integrator):
 
 def _no_arg(stage) -> bool:
     return stage.arg is None
+
+
+def _timed(stage) -> bool:
+    return stage.c is not None

@@ -19,6 +19,7 @@ INTEGRATORS = Registry("integrator", Integrator, {
     "rk4": "integrators.rk:RK4",
     "verlet": "integrators.verlet:Verlet",
     "velocity_verlet": "integrators.verlet:VelocityVerlet",
+    "backward_euler": "integrators.implicit:BackwardEuler",
 }, group="cloth_sandbox.integrators")
 
 CONSTRAINTS = Registry("constraint", Constraint, {

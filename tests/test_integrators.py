@@ -19,7 +19,7 @@ from sandbox.testing import (
 )
 
 EXPECTED_ORDER = {"explicit_euler": 1, "symplectic_euler": 1, "midpoint": 2, "rk2": 2,
-                  "verlet": 2, "velocity_verlet": 2, "rk4": 4}
+                  "verlet": 2, "velocity_verlet": 2, "rk4": 4, "backward_euler": 1}
 
 
 def test_builtins_are_registered_with_their_textbook_order():
@@ -79,6 +79,24 @@ def test_symplectic_energy_bounded_over_1e5_steps(name):
     whole = energy_extremes(name, w_dt=0.1, steps=100_000)
     assert 0.9 < whole[0] <= 1.0 <= whole[1] < 1.1
     assert whole[1] - first[1] < 1e-3 and first[0] - whole[0] < 1e-3   # (sampled every 100 steps)
+
+
+def test_backward_euler_energy_decays_at_any_step():
+    # the mirror image of explicit Euler: each step multiplies the energy by 1 / (1 + (w dt)^2),
+    # on the undamped oscillator, however large the step
+    ks = 4.0
+    sim = sandbox.Simulation(oscillator_scene(ks), precision="f64", integrator="backward_euler")
+    sim.check_interval = 10 ** 9
+    for w_dt in (0.05, 0.5, 2.0, 10.0, 100.0):
+        sim.reset()
+        sim.dt = w_dt / ks ** 0.5
+        e = [sim.energy()["total"]]
+        for _ in range(30):
+            sim.step()
+            e.append(sim.energy()["total"])
+        factors = np.array(e[1:4]) / np.array(e[:3])
+        np.testing.assert_allclose(factors, 1 / (1 + w_dt ** 2), rtol=1e-9)
+        assert np.all(np.diff(e) <= 1e-12 * e[0])   # never grows (down to round-off in x - l0)
 
 
 def test_explicit_euler_energy_is_not_bounded():

@@ -1,0 +1,196 @@
+"""Implicit integrators: backward Euler, one Newton step solved by conjugate gradients.
+
+The solve needs only the force's Jacobian times a vector
+(:meth:`~sandbox.ParticleSystem.force_differential`), never the matrix, and
+the method knows nothing else of the physics.
+
+Where the solver loop runs:
+
+- **frame mode** (the CPU, small systems; the whole frame is one serial
+  kernel): the CG loop is a runtime ``while`` inside the plan's
+  :class:`~sandbox.Once` stage, stopping at the tolerance;
+- **step mode** (GPUs, large systems): Taichi parallelises only a kernel's
+  outermost loops, so a runtime loop around the matrix-vector product would
+  run it on one thread, and unrolling a tolerance-driven loop at compile time
+  is not possible (a fixed count of unrolled iterations costs a compile per
+  iteration). The step is then driven from Python (the slow path, no plan):
+  one parallel kernel per CG iteration, which returns whether it converged.
+"""
+
+import math
+
+import taichi as ti
+
+from sandbox import runtime
+from sandbox import Evaluate, Integrator, Once, Update, register_integrator
+
+__all__ = ["BackwardEuler"]
+
+# the solver's scalars, one small field: r.z now, at the start, p.q, r.z after the update
+_RZ, _RZ0, _PQ, _RZ_NEW = range(4)
+
+
+@register_integrator("backward_euler")
+@ti.data_oriented
+class BackwardEuler(Integrator):
+    """Backward (implicit) Euler, linearised: one Newton step a time step, solved by conjugate gradients.
+
+    ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``, then ``v += dv`` and ``x += dt v``, with
+    ``K = df/dx`` (its definite part: compressed springs add no geometric stiffness) and
+    ``D = df/dv`` at the start of the step, forces at ``t + dt`` (Baraff and Witkin,
+    SIGGRAPH 1998, eq. 18). Conjugate gradients, preconditioned by the masses, run on the
+    free particles only (pinned ones have zero inverse mass and zero force differential,
+    which is Baraff and Witkin's filter); the mass preconditioner keeps every CG iterate's
+    total momentum change equal to the external impulse, so springs conserve momentum
+    even when the solve stops early.
+
+    Order 1, one acceleration evaluation and ``1 + iterations`` Jacobian products per step.
+    Unconditionally stable on linear problems: on the undamped oscillator each step
+    multiplies the energy by exactly ``1 / (1 + (w dt)^2)``, numerical damping that grows
+    with ``dt`` (the mirror image of explicit Euler's ``1 + (w dt)^2``).
+
+    Args:
+        tolerance: stop CG when the residual's M^-1 norm falls below this fraction of its
+            start.
+        max_iterations: at most this many CG iterations a step.
+    """
+
+    order, evaluations = 1, 1
+
+    def __init__(self, tolerance: float = 1e-5, max_iterations: int = 200):
+        if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 0 <= tolerance < 1):
+            raise ValueError(f"tolerance must be a number in [0, 1), got {tolerance!r}")
+        if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
+            raise ValueError(f"max_iterations must be a whole number >= 1, got {max_iterations!r}")
+        self.tolerance, self.max_iterations = float(tolerance), max_iterations
+
+    def bind(self, system) -> None:
+        n, fp = system.n, system.dtype
+        # dv (the unknown), residual, search direction, its product, the trial dx and dv, their df
+        self.dv, self.r, self.p, self.q = (ti.Vector.field(3, fp, n) for _ in range(4))
+        self.dx_trial, self.dv_trial, self.df = (ti.Vector.field(3, fp, n) for _ in range(3))
+        self._cg = ti.field(fp, 4)
+        self._limits = ti.field(fp, 2)   # tolerance^2, max iterations: runtime values
+        self._used = ti.field(ti.i32, ())
+        super().bind(system)
+        runtime.write(lambda: self._set_limits(self.tolerance ** 2, self.max_iterations))
+
+    @ti.kernel
+    def _set_limits(self, tolerance2: float, iterations: ti.i32):
+        self._limits[0], self._limits[1] = tolerance2, ti.cast(iterations, self._limits.dtype)
+
+    def plan(self) -> list | None:
+        if not self.system.serial_forces:
+            return None   # step mode: the CG loop is driven from Python (see the module docstring)
+        s = self.system
+        return [Evaluate(s.x, s.v, s.a, 1.0), Once(self._solve, 1.0), Update(self._advance)]
+
+    def stats(self) -> dict:
+        """The last step's solve: ``cg_iterations`` and ``cg_residual`` (the relative residual reached)."""
+        rz0 = float(self._cg[_RZ0])
+        return {"cg_iterations": int(self._used[None]),
+                "cg_residual": math.sqrt(max(float(self._cg[_RZ]), 0.0) / rz0) if rz0 > 0 else 0.0}
+
+    # -- the solve ----------------------------------------------------------------------
+
+    @ti.func
+    def _solve(self, dt, t):
+        self._begin(dt, t)
+        # (a while loop is serial; in frame mode everything around it is too)
+        while self._used[None] < self._limits[1] and self._cg[_RZ] > self._limits[0] * self._cg[_RZ0]:
+            self._iterate(dt, t)
+
+    @ti.func
+    def _begin(self, dt, t):
+        # b = dt (f + dt K v) with f = m a from the Evaluate stage; dv = 0, r = b, p = M^-1 r
+        s = self.system
+        ti.loop_config(serialize=s.serial)
+        for i in range(s.n):
+            self.dx_trial[i] = dt * s.v[i]
+            self.dv_trial[i] = ti.Vector.zero(s.dtype, 3)
+        s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+        self._cg[_RZ] = 0.0
+        ti.loop_config(serialize=s.serial)
+        for i in range(s.n):
+            r = dt * (s.mass[i] * s.a[i] + self.df[i])   # zero for pinned particles: a = df = 0
+            self.r[i] = r
+            self.dv[i] = ti.Vector.zero(s.dtype, 3)
+            self.p[i] = s.inv_mass[i] * r
+            self._cg[_RZ] += s.inv_mass[i] * r.norm_sqr()
+        self._cg[_RZ0] = self._cg[_RZ]
+        self._used[None] = 0
+
+    @ti.func
+    def _iterate(self, dt, t):
+        # one preconditioned CG iteration on A = M - dt D - dt^2 K, A p = M p - df(dt^2 p, dt p)
+        s = self.system
+        ti.loop_config(serialize=s.serial)
+        for i in range(s.n):
+            self.dx_trial[i] = dt * dt * self.p[i]
+            self.dv_trial[i] = dt * self.p[i]
+        s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+        self._cg[_PQ] = 0.0
+        ti.loop_config(serialize=s.serial)
+        for i in range(s.n):
+            q = s.mass[i] * self.p[i] - self.df[i]
+            self.q[i] = q
+            self._cg[_PQ] += self.p[i].dot(q)
+        alpha = 0.0
+        if self._cg[_PQ] > 0:
+            alpha = self._cg[_RZ] / self._cg[_PQ]
+        self._cg[_RZ_NEW] = 0.0
+        ti.loop_config(serialize=s.serial)
+        for i in range(s.n):
+            self.dv[i] += alpha * self.p[i]
+            self.r[i] -= alpha * self.q[i]
+            self._cg[_RZ_NEW] += s.inv_mass[i] * self.r[i].norm_sqr()
+        beta = 0.0
+        if self._cg[_RZ] > 0:
+            beta = self._cg[_RZ_NEW] / self._cg[_RZ]
+        ti.loop_config(serialize=s.serial)
+        for i in range(s.n):
+            self.p[i] = s.inv_mass[i] * self.r[i] + beta * self.p[i]
+        self._cg[_RZ] = self._cg[_RZ_NEW]
+        if self._cg[_PQ] <= 0:
+            self._cg[_RZ] = 0.0   # no descent left (A is SPD on the free particles): stop
+        self._used[None] += 1
+
+    @ti.func
+    def _advance(self, p, dt):
+        # v += dv ; x += dt v
+        s = self.system
+        s.v[p] += self.dv[p]
+        s.x[p] += dt * s.v[p]
+
+    # -- step mode: the loop driven from Python -----------------------------------------
+
+    def step(self, system, dt: float) -> None:
+        if self._plan is not None:
+            return super().step(system, dt)
+        t = system.time + dt
+        system.eval_acceleration(system.x, system.v, system.a, t)
+        done, used = self._begin_kernel(dt, t), 0
+        while not done and used < self.max_iterations:
+            done, used = self._iterate_kernel(dt, t), used + 1
+        self._advance_kernel(dt)
+
+    # (the kernels' loops must stay at their top level to run in parallel: no `if` around them)
+    @ti.kernel
+    def _begin_kernel(self, dt: float, t: float) -> ti.i32:
+        self._begin(dt, t)
+        return self._converged()
+
+    @ti.kernel
+    def _iterate_kernel(self, dt: float, t: float) -> ti.i32:
+        self._iterate(dt, t)
+        return self._converged()
+
+    @ti.func
+    def _converged(self):
+        return ti.cast(self._cg[_RZ] <= self._limits[0] * self._cg[_RZ0], ti.i32)
+
+    @ti.kernel
+    def _advance_kernel(self, dt: float):
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(self.system.n):
+            self._advance(p, dt)
