@@ -62,7 +62,7 @@ class StaticPicture:
         points, normals, colours = [], [], []
         for obstacle in sim.obstacles:
             body, body_n, triangles = obstacle_mesh(obstacle, extent)
-            pose, corners = obstacle.state_at(0.0), triangles.reshape(-1)
+            pose, corners = obstacle.pose_at(0.0), triangles.reshape(-1)
             points.append(pose.center + body[corners] @ pose.rotation.T)
             normals.append(body_n[corners] @ pose.rotation.T)
             colours.append(np.tile(OBSTACLE_COLOUR, (len(corners), 1)))

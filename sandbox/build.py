@@ -7,6 +7,7 @@ fields are filled from its output once, when a simulation is built.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -51,6 +52,8 @@ class SystemArrays:
     strain: np.ndarray             # (S,) bool: strain model ks (|d| - l0) / l0
     family: np.ndarray             # (S,) int: STRUCTURAL, SHEAR, BENDING or EXPLICIT
     bodies: list[BodyLayout] = field(default_factory=list)
+    #: (global particle indices, motion spec) of every pin group or particle that moves
+    moving_pins: list[tuple[np.ndarray, Any]] = field(default_factory=list)
 
 
 def cloth_grid(body: ClothBody) -> np.ndarray:
@@ -113,6 +116,7 @@ def build_arrays(scene: Scene) -> SystemArrays:
     pos, vel, mass, pinned = [], [], [], []
     springs, rest, ks, kd, strain, family = [], [], [], [], [], []
     bodies: list[BodyLayout] = []
+    moving: list[tuple[np.ndarray, Any]] = []
     n_particles = n_springs = 0
     for b, body in enumerate(scene.bodies):
         if isinstance(body, ParticlesBody):
@@ -132,6 +136,8 @@ def build_arrays(scene: Scene) -> SystemArrays:
             family.append(np.full(len(pairs), EXPLICIT))
             layout = BodyLayout(b, "particles", body.name or f"body{b}", n_particles, len(p),
                                 n_springs, len(pairs))
+            moving += [(np.array([n_particles + k]), q.motion) for k, q in enumerate(body.particles)
+                       if q.motion is not None]
         else:
             nx, ny = body.resolution
             p = cloth_grid(body)
@@ -151,9 +157,11 @@ def build_arrays(scene: Scene) -> SystemArrays:
             family.append(fams)
             layout = BodyLayout(b, "cloth", body.name or f"cloth{b}", n_particles, len(p), n_springs,
                                 len(pairs), (nx, ny), cloth_triangles(nx, ny) + n_particles)
+            moving += [(np.asarray(cloth_pin_indices(body, [pin]), dtype=np.int64) + n_particles, pin.motion)
+                       for pin in body.pins if isinstance(pin, PinGroup) and pin.motion is not None]
         bodies.append(layout)
         n_particles += layout.particle_count
         n_springs += layout.spring_count
     cat = np.concatenate
     return SystemArrays(cat(pos), cat(vel), cat(mass), cat(pinned), cat(springs).reshape(-1, 2).astype(np.int32),
-                        cat(rest), cat(ks), cat(kd), cat(strain), cat(family).astype(np.int32), bodies)
+                        cat(rest), cat(ks), cat(kd), cat(strain), cat(family).astype(np.int32), bodies, moving)

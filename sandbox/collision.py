@@ -89,7 +89,7 @@ class Collision(Constraint, ForceTerm):
     def _upload(self) -> None:
         obs, f = self.obstacles, self.system.to_float
         if obs:
-            poses = [o.state_at(0.0) for o in obs]
+            poses = [o.pose_at(0.0) for o in obs]
             # per obstacle: margin, stiffness, damping, friction, centre at t = 0, pose (centre, rotation)
             table = np.array([[o.spec.margin, o.spec.stiffness, o.spec.damping, o.spec.friction, *o.center,
                                *pose.center, *np.asarray(pose.rotation).ravel()] for o, pose in zip(obs, poses)])
@@ -207,7 +207,7 @@ class Collision(Constraint, ForceTerm):
         for o in ti.static(range(self.count)):
             if ti.static(self.slots[o] >= 0):
                 g = ti.static(self.slots[o])
-                # an obstacle's pose: centre R c0 + d, rotation R (see Obstacle.state_at)
+                # an obstacle's pose: centre R c0 + d, rotation R (see Obstacle.pose_at)
                 self.rot_prev[o] = rot[0, g]
                 self.center_prev[o] = rot[0, g] @ self.center0[o] + off[0, g]
                 self.rot[o] = rot[1, g]

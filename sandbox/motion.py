@@ -136,23 +136,9 @@ class MotionPath:
         return offset, float(np.interp(t, times, angles))
 
 
-def pin_groups(scene, arrays) -> list[tuple[np.ndarray, MotionPath]]:
-    """Global particle indices and path of every pin group with a ``motion``."""
-    from .build import cloth_pin_indices
-    from .scene import ClothBody, PinGroup
-
-    groups = []
-    for body, layout in zip(scene.bodies, arrays.bodies):
-        if isinstance(body, ClothBody):
-            moving = [(cloth_pin_indices(body, [pin]), pin.motion) for pin in body.pins
-                      if isinstance(pin, PinGroup) and pin.motion is not None]
-        else:
-            moving = [([k], q.motion) for k, q in enumerate(body.particles) if q.motion is not None]
-        for local, spec in moving:
-            index = np.asarray(local, dtype=np.int64) + layout.first_particle
-            centre = arrays.positions[index].mean(axis=0)
-            groups.append((index, MotionPath(spec, centre)))
-    return groups
+def pin_groups(arrays) -> list[tuple[np.ndarray, MotionPath]]:
+    """Global particle indices and path of every moving pin group (resolved once, by ``build_arrays``)."""
+    return [(index, MotionPath(spec, arrays.positions[index].mean(axis=0))) for index, spec in arrays.moving_pins]
 
 
 @ti.data_oriented

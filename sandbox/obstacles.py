@@ -1,7 +1,7 @@
 """Obstacles: scene geometry that particles collide with, and that the viewer draws.
 
 Each :class:`Obstacle` is a shape described in its own body frame plus a
-kinematic :class:`~sandbox.motion.MotionPath`. :meth:`Obstacle.state_at`
+kinematic :class:`~sandbox.motion.MotionPath`. :meth:`Obstacle.pose_at`
 gives the pose at a time: ``x_world = center + rotation @ q_body``. Body
 frames are aligned with the world at t = 0 (a box is axis-aligned until a
 turning motion turns it). The collision kernels live beside this module,
@@ -68,14 +68,14 @@ class Obstacle:
     def moving(self) -> bool:
         return self.path.moving
 
-    def state_at(self, t: float) -> ObstaclePose:
+    def pose_at(self, t: float) -> ObstaclePose:
         """The pose at time ``t`` [s]."""
         rot, d = self.path.transform(t)
         return ObstaclePose(rot @ self.center + d, rot)
 
     def signed_distance(self, points, t: float = 0.0) -> np.ndarray:
         """Signed distance [m] of world ``points`` (N×3) from the surface at time ``t``: < 0 inside."""
-        pose = self.state_at(t)
+        pose = self.pose_at(t)
         q = (np.atleast_2d(np.asarray(points, dtype=np.float64)) - pose.center) @ pose.rotation
         if self.kind == SPHERE:
             return np.linalg.norm(q, axis=1) - self.radius

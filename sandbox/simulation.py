@@ -79,9 +79,9 @@ class Simulation:
         self._compiled: CompiledStep | None = None
         with runtime.batch():  # every field of the simulation in one SNode tree
             self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
-            #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``state_at(t)`` gives each pose)
+            #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``pose_at(t)`` gives each pose)
             self.obstacles = obstacles_from_scene(self.scene)
-            groups = pin_groups(self.scene, self.system.arrays)
+            groups = pin_groups(self.system.arrays)
             paths = [path for _, path in groups] + [o.path for o in self.obstacles if o.moving]
             self.system.kinematics = Kinematics(paths, self.system.dtype)
             self._pins = PinDriver(self.system, groups, self.system.kinematics)

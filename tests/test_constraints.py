@@ -244,9 +244,9 @@ def test_friction_carries_a_particle_on_a_moving_box():
     sim = sandbox.Simulation(drop_scene(box, 0.0, "symplectic_euler", dt=0.001), precision="f64")
     for _ in range(4):
         sim.step(250)
-        shift = sim.obstacles[0].state_at(sim.time).center[0]
+        shift = sim.obstacles[0].pose_at(sim.time).center[0]
         assert sim.positions()[0, 0] == pytest.approx(shift, abs=2e-3)
-    assert sim.obstacles[0].state_at(1.0).center[0] == pytest.approx(0.2, abs=1e-12)
+    assert sim.obstacles[0].pose_at(1.0).center[0] == pytest.approx(0.2, abs=1e-12)
 
 
 # --------------------------------------------------------------------------- kinematic motion

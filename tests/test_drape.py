@@ -16,7 +16,7 @@ CAPE = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
 
 def back_contact(torso, x: np.ndarray, t: float, free: np.ndarray, gap: float) -> int:
     """How many free particles lie within ``gap`` of the capsule's back (behind its axis, beside its cylinder)."""
-    pose = torso.state_at(t)
+    pose = torso.pose_at(t)
     q = (x - pose.center) @ pose.rotation      # body frame: the runner runs towards -z
     along = q @ torso.axis
     near = torso.signed_distance(x, t) < torso.spec.margin + gap

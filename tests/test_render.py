@@ -254,7 +254,7 @@ def test_mesh_update_is_one_kernel_that_matches_the_state():
     extent = float(np.linalg.norm(hi - lo))
     for obstacle in sim.obstacles:
         points, _, triangles = obstacle_mesh(obstacle, extent)
-        pose = obstacle.state_at(sim.time)
+        pose = obstacle.pose_at(sim.time)
         count = triangles.size
         posed = pose.center + points[triangles.reshape(-1)] @ pose.rotation.T
         np.testing.assert_allclose(corners[:count], posed, atol=1e-5)

@@ -215,7 +215,7 @@ class SceneRenderer:
         return checker, plain
 
     def _set_pose(self, k: int, t: float) -> None:
-        pose = self.obstacles[k].state_at(t)
+        pose = self.obstacles[k].pose_at(t)
         self.poses[k, :9] = pose.rotation.reshape(-1)
         self.poses[k, 9:] = pose.center
 
