@@ -1,4 +1,4 @@
-"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``export``.
+"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``compare``, ``export``.
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
 :mod:`sandbox.cli` and raises what ``cli._run`` turns into the documented codes.
@@ -68,6 +68,28 @@ def add_commands(sub, overrides, positive) -> None:
                         help="samples per integrator (400)")
     energy.add_argument("--precision", choices=PRECISIONS, default="f64", help="float precision (default f64)")
     energy.set_defaults(func=_energy)
+
+    from ..cli import _size
+
+    compare = sub.add_parser(
+        "compare", parents=[lecture, overrides], help="integrators side by side in one video",
+        description="Run the scene once per integrator (same dt, same start) and render them as a labelled "
+                    "grid in one MP4, one camera for all, each tile with a live strip of its total energy. "
+                    "A copy that diverges freezes in its tile with 'diverged at t = ... s' while the others "
+                    "go on.")
+    compare.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
+                         help="output file (default: the scene file's name with _compare.mp4)")
+    compare.add_argument("--duration", type=positive(float), default=6.0, metavar="S",
+                         help="simulated seconds (6)")
+    compare.add_argument("--fps", type=positive(float, most=1000), default=30.0, metavar="N",
+                         help="frames per second (30)")
+    compare.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH",
+                         help="video size; the tiles are the largest even ones that fit (1280x720)")
+    compare.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
+    compare.add_argument("--quiet", action="store_true", help="no progress bar")
+    compare.add_argument("--follow-symlinks", action="store_true",
+                         help="write to the target of an output that is a symbolic link")
+    compare.set_defaults(func=_compare)
 
     export = sub.add_parser(
         "export", parents=[overrides], help="write the simulated mesh per frame (OBJ, USD)",
@@ -204,4 +226,44 @@ def _export(args) -> int:
             sim.step(substeps_per_frame(args.fps, sim.dt, k + 1))
             sim.check_divergence()
     print(f"wrote {writer.close()} ({frames} frames, {frames / args.fps:g} s at {args.fps:g} fps)")
+    return EXIT_OK
+
+
+def _compare(args) -> int:
+    from ..cli import EXIT_OK, _on_frames
+    from ..runner import substeps_per_frame
+    from ..simulation import Simulation
+    from ..viewer.video import ViewerVideo
+    from .common import DEFAULT_COMPARISON, integrator_names
+    from .compare import CompareGrid, grid_layout
+
+    names = integrator_names(args.integrators, DEFAULT_COMPARISON)
+    columns, rows, tile = grid_layout(len(names), args.size)
+    frames = max(1, round(args.duration * args.fps))
+    for path, scene in _scenes(args):
+        output = _per_scene(args.output, path, args) or Path(f"{Path(path).stem}_compare.mp4")
+        # checks the output before anything is built or simulated
+        video = ViewerVideo(output, size=(columns * tile[0], rows * tile[1]), fps=args.fps, total_frames=frames,
+                            caption=False, quiet=args.quiet, follow_symlinks=args.follow_symlinks)
+        args.kept = video.kept
+        scene = _on_frames(args, scene)
+        sims = [Simulation(scene, arch=args.arch, precision=args.precision, integrator=name) for name in names]
+        grid = CompareGrid(sims, args.size, frames / args.fps)
+        completed = False
+        try:
+            grid.open()
+            video.open_output()
+            for k in range(frames):
+                video.write(grid.render())
+                if k + 1 < frames:
+                    grid.advance(substeps_per_frame(args.fps, scene.dt, k + 1))
+            completed = True
+        finally:
+            video.close(None, completed)
+            grid.close()
+        w, h = video.size
+        print(f"wrote {output} ({video.frames_written} frames, {w}x{h}, {columns}x{rows} tiles: "
+              f"{', '.join(names)})")
+        for name, time in grid.diverged:
+            print(f"  {name} diverged at t = {time:.4g} s (frozen in its tile)")
     return EXIT_OK

@@ -486,6 +486,20 @@ class ViewerVideo:
         if failure is not None and completed:
             raise failure
 
+    # -- frames drawn by the caller (sandbox.lectures.compare: a grid of simulations) ------
+
+    def open_output(self) -> None:
+        """Start the encoder (or the frames folder) without a window; frames then come from :meth:`write`."""
+        self._open_output()
+
+    def write(self, image: np.ndarray) -> None:
+        """Queue one ``height x width x 3`` uint8 frame of :attr:`size`; end with ``close(None, completed)``."""
+        buffer = self._writer.buffer()  # raises the writer's error, if any
+        np.copyto(buffer, image)
+        self._writer.submit(buffer)
+        self.frames_rendered += 1
+        self.progress.update(self.frames_rendered)
+
     # -- drawing --------------------------------------------------------------------
 
     def render(self, runner, out: np.ndarray | None = None) -> np.ndarray:
