@@ -19,7 +19,10 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
 
-__all__ = ["Registry", "PluginError", "PluginInfo"]
+__all__ = ["Registry", "PluginError", "PluginInfo", "FILE_MODULE_PREFIX"]
+
+#: a plugin file is imported as the module ``FILE_MODULE_PREFIX + <hash of its absolute path>``
+FILE_MODULE_PREFIX = "cloth_sandbox_plugin_"
 
 
 class PluginError(LookupError):
@@ -34,6 +37,15 @@ class PluginInfo:
     description: str = ""
 
 
+def _same_class(held: str, target: str) -> bool:
+    """Whether ``module:Class`` strings name one class: equal, or a class of a package re-exported by it
+    (an entry point ``my_pkg:Ralston`` for ``my_pkg.ralston:Ralston``)."""
+    if held == target:
+        return True
+    (held_module, _, held_class), (module, _, cls) = held.partition(":"), target.partition(":")
+    return held_class == cls and module.startswith(held_module + ".")
+
+
 def _first_line(cls) -> str:
     return (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
 
@@ -46,41 +58,84 @@ class Registry:
         self._lazy: dict[str, tuple[str, str]] = {n: (t, "built-in") for n, t in builtins.items()}
         self._classes: dict[str, type] = {}
         self._origins: dict[str, str] = {}
+        self._targets: dict[str, str] = {}      # name -> "module:Class" of the loaded class
+        self._replaced: dict[str, str] = {}     # name -> what a replace=True registration replaced
         self._scanned_entry_points = False
+        self._shadowed: list[str] = []          # entry points that clash with a built-in's name
         self._loading_origin: str | None = None
 
     # -- registration -------------------------------------------------------------
 
-    def register(self, name: str):
-        """Class decorator: ``@register_integrator("ralston")``."""
+    def register(self, name: str, *, replace: bool = False):
+        """Class decorator: ``@register_integrator("ralston")``.
+
+        A name held by a built-in, an installed entry point or another plugin is refused with a
+        :class:`PluginError` naming both, unless ``replace=True`` (then ``plugins`` reports what was
+        replaced). The same class registering again (a file reloaded) is not a clash.
+        """
         if not name or not name.replace("_", "").replace("-", "").isalnum():
             raise ValueError(f"{self.kind} id '{name}' must be letters, digits, '_' or '-'")
+        caller = sys._getframe(1)
+        where = f"{caller.f_code.co_filename}:{caller.f_lineno}"
 
         def decorate(cls):
             if self.base is not None and not (isinstance(cls, type) and issubclass(cls, self.base)):
                 raise TypeError(f"{cls!r} is not a subclass of {self.base.__name__}")
-            existing = self._classes.get(name)
-            if existing is not None and existing.__qualname__ != cls.__qualname__:
-                warnings.warn(f"{self.kind} '{name}' is registered again by {cls.__module__}.{cls.__qualname__}",
-                              RuntimeWarning, stacklevel=2)
+            self._scan_entry_points()
+            target = f"{cls.__module__}:{cls.__qualname__}"
+            origin = self._loading_origin or f"registered in {cls.__module__}"
+            held = self._holder(name)
+            lazy = name in self._lazy and _same_class(self._lazy[name][0], target)
+            if held is not None and not _same_class(held[0], target):
+                if name in self._replaced and lazy:
+                    return cls  # the built-in a plugin replaced is imported after all: the plugin keeps the name
+                if not replace:
+                    raise PluginError(
+                        f"{self.kind} name '{name}' is taken: {held[1]} ({held[0]}) has it, and {origin} "
+                        f"({target}, {where}) registers it again; choose another name, or write "
+                        f"register_{self.kind}('{name}', replace=True) to replace it")
+                self._replaced[name] = f"{held[1]} {held[0]}"
+                origin = f"{origin}, replacing {held[1]} {held[0]}"
+            elif lazy:
+                origin = self._lazy[name][1]
             cls.name = name
             self._classes[name] = cls
-            if name in self._lazy:
-                self._origins[name] = self._lazy[name][1]
-            else:
-                self._origins[name] = self._loading_origin or f"registered in {cls.__module__}"
+            self._origins[name] = origin
+            self._targets[name] = target
             return cls
 
         return decorate
+
+    def _holder(self, name: str) -> tuple[str, str] | None:
+        """``(target, origin)`` of what holds ``name`` now (a loaded class or a lazy entry), or None."""
+        if name in self._classes:
+            return self._targets[name], self._origins[name]
+        return self._lazy.get(name)
+
+    def snapshot(self) -> tuple:
+        """The registrations as they stand, for :meth:`restore` (tests that register plugins)."""
+        return (dict(self._lazy), dict(self._classes), dict(self._origins), dict(self._targets),
+                dict(self._replaced), self._scanned_entry_points, list(self._shadowed))
+
+    def restore(self, state: tuple) -> None:
+        """Back to a :meth:`snapshot`: what was registered since is forgotten."""
+        lazy, classes, origins, targets, replaced, scanned, shadowed = state
+        self._lazy, self._classes, self._origins, self._targets = dict(lazy), dict(classes), dict(origins), dict(targets)
+        self._replaced, self._scanned_entry_points, self._shadowed = dict(replaced), scanned, list(shadowed)
 
     def _scan_entry_points(self):
         if self._scanned_entry_points:
             return
         self._scanned_entry_points = True
         for ep in entry_points(group=self.group):
-            if ep.name not in self._lazy:
-                dist = getattr(ep, "dist", None)
-                self._lazy[ep.name] = (ep.value, f"entry point ({dist.name if dist else 'installed'})")
+            dist = getattr(ep, "dist", None)
+            origin = f"entry point ({dist.name if dist else 'installed'})"
+            if ep.name in self._lazy:
+                if self._lazy[ep.name][0] != ep.value:
+                    self._shadowed.append(f"{self.kind} '{ep.name}' of the {origin} ({ep.value}) is ignored: "
+                                          f"the {self._lazy[ep.name][1]} {self._lazy[ep.name][0]} has that name")
+                continue
+            self._lazy[ep.name] = (ep.value, origin)
 
     # -- lookup ---------------------------------------------------------------------
 
@@ -92,13 +147,16 @@ class Registry:
     def infos(self) -> list[PluginInfo]:
         """One entry per plugin; broken installed plugins are warned about and skipped."""
         out = []
+        self._scan_entry_points()
+        for message in self._shadowed:
+            warnings.warn(message, RuntimeWarning, stacklevel=2)
         for name in self.names():
             try:
                 cls = self.get(name)
             except PluginError as exc:
                 warnings.warn(str(exc), RuntimeWarning, stacklevel=2)
                 continue
-            target = self._lazy.get(name, (f"{cls.__module__}:{cls.__qualname__}", ""))[0]
+            target = self._targets.get(name) or self._lazy.get(name, (f"{cls.__module__}:{cls.__qualname__}",))[0]
             out.append(PluginInfo(name, self._origins.get(name, "registered"), target, _first_line(cls)))
         return out
 
@@ -119,8 +177,8 @@ class Registry:
         if spec in self._lazy:
             target, origin = self._lazy[spec]
             cls = self._import(target, origin)
-            self._classes.setdefault(spec, cls)
-            self._origins.setdefault(spec, origin)
+            if spec not in self._classes:  # a lazy target that does not register itself
+                self._classes[spec], self._origins[spec], self._targets[spec] = cls, origin, target
             return self._classes[spec]
         path, _, attr = spec.rpartition(":") if ":" in spec else (spec, "", "")
         if path.endswith(".py") or "/" in path or spec.endswith(".py"):
@@ -147,7 +205,7 @@ class Registry:
         file = Path(path).expanduser().resolve()
         if not file.is_file():
             raise PluginError(f"{self.kind} plugin file not found: {path}")
-        module_name = f"cloth_sandbox_plugin_{abs(hash(str(file)))}"
+        module_name = f"{FILE_MODULE_PREFIX}{abs(hash(str(file)))}"
         module = sys.modules.get(module_name)
         before = dict(self._classes)
         if module is None:

@@ -8,14 +8,37 @@ All checks run in f64 unless told otherwise.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import sys
 
 import numpy as np
 
 from .simulation import Simulation
 
-__all__ = ["oscillator_scene", "oscillator_error", "measure_order", "energy_extremes",
+__all__ = ["isolated_plugins", "oscillator_scene", "oscillator_error", "measure_order", "energy_extremes",
            "free_fall_error", "oscillator_exact", "OSCILLATOR_REST_LENGTH"]
+
+@contextlib.contextmanager
+def isolated_plugins():
+    """Plugins registered (and plugin files loaded) inside the block are forgotten after it.
+
+    For tests that register plugins: two tests may then use the same name without a clash.
+    """
+    from .plugins import FILE_MODULE_PREFIX
+    from .registry import CONSTRAINTS, INTEGRATORS
+
+    states = [(registry, registry.snapshot()) for registry in (INTEGRATORS, CONSTRAINTS)]
+    modules = set(sys.modules)
+    try:
+        yield
+    finally:
+        for registry, state in states:
+            registry.restore(state)
+        for name in set(sys.modules) - modules:
+            if name.startswith(FILE_MODULE_PREFIX):
+                del sys.modules[name]
+
 
 #: a long rest length keeps the one-spring oscillator linear (see PHYSICS.md)
 OSCILLATOR_REST_LENGTH = 100.0

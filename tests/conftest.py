@@ -7,6 +7,15 @@ os.environ.setdefault("XDG_RUNTIME_DIR", "/tmp")
 import sandbox
 
 
+@pytest.fixture(autouse=True)
+def _isolated_plugins():
+    """A plugin a test registers is forgotten after it, so tests may reuse names (like 'ralston')."""
+    from sandbox.testing import isolated_plugins
+
+    with isolated_plugins():
+        yield
+
+
 @pytest.fixture(scope="session")
 def integrator_names():
     return sandbox.integrators()
