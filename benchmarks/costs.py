@@ -1,7 +1,8 @@
-"""Relative costs inside the compiled step: RK4 against symplectic Euler, relaxation against
-force evaluations, and the cost per particle-step from 32² to 512² cloths.
+"""Relative costs inside the compiled step: RK4 and backward Euler against symplectic Euler,
+relaxation against force evaluations, and the cost per particle-step from 32² to 512² cloths.
 
 Usage: python benchmarks/costs.py [--arch cpu] [--rounds 5] [--sizes 32 64 128 256 512]
+       [--parts rk4 implicit relaxation sizes]
 
 Every figure is a median over interleaved rounds of the candidates it compares, in one
 process; ratios are of medians measured in the same run. A figure, not a test: the machine
@@ -25,8 +26,8 @@ def cloth(n: int, integrator: str = "symplectic_euler", iterations: int | None =
                          "position": [0, 0.6, 0], "orientation": "horizontal", "pins": ["top_edge"],
                          "springs": {"structural": family, "shear": family, "bending": family}}]}
     if iterations is not None:
-        scene["constraints"] = [{"type": "distance", "springs": "structural", "max_stretch": 0.01},
-                                {"type": "relaxation", "iterations": iterations}]
+        scene["constraints"] = [{"type": "distance", "springs": "structural", "max_stretch": 0.01}]
+        scene["relaxation"] = {"iterations": iterations}
     return scene
 
 
@@ -47,26 +48,60 @@ def seconds_per_step(sims: dict, steps: int, rounds: int) -> dict:
     return {k: statistics.median(v) for k, v in samples.items()}
 
 
+def implicit(arch: str, rounds: int) -> None:
+    """Backward Euler against symplectic Euler: a step at the scene's dt, and at 50x stiff_cloth's limit."""
+    limit = 4.1e-4   # symplectic Euler's divergence on stiff_cloth (tests/test_implicit.py)
+    for scene, big in (("cape", None), ("stiff_cloth", 50 * limit)):
+        path = f"scenes/{scene}.yaml"
+        sims = {m: sandbox.Simulation(path, arch=arch, integrator=m) for m in ("symplectic_euler", "backward_euler")}
+        if big:
+            sims["backward_euler_50x"] = sandbox.Simulation(path, arch=arch, integrator="backward_euler")
+            sims["backward_euler_50x"].dt = big
+        t = seconds_per_step(sims, 60, rounds)
+        be, se = t["backward_euler"], t["symplectic_euler"]
+        iterations = sims["backward_euler"].integrator.stats()["cg_iterations"]
+        line = (f"{scene}: backward_euler step = {be / se:.1f} symplectic_euler steps ({be * 1e6:.0f} vs "
+                f"{se * 1e6:.0f} us, {iterations} CG iterations at dt = {sims['symplectic_euler'].dt:.3g} s)")
+        if big:
+            b50 = t["backward_euler_50x"]
+            per_second = (b50 / big) / (se / sims["symplectic_euler"].dt)
+            line += (f"; at dt = {big:.3g} s (50x the limit) {b50 * 1e6:.0f} us a step, "
+                     f"{sims['backward_euler_50x'].integrator.stats()['cg_iterations']} CG iterations: "
+                     f"a simulated second costs {per_second:.2f} x symplectic_euler's at the scene's dt")
+        print(line, flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--arch", default="cpu")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128, 256, 512])
+    parser.add_argument("--parts", nargs="+", default=["rk4", "implicit", "relaxation", "sizes"],
+                        choices=["rk4", "implicit", "relaxation", "sizes"])
     args = parser.parse_args()
     sandbox.init(args.arch, "f32")
     print(f"arch={args.arch}, f32, medians of {args.rounds} interleaved rounds")
 
-    cape = "scenes/cape.yaml"
-    t = seconds_per_step({m: sandbox.Simulation(cape, arch=args.arch, integrator=m)
-                          for m in ("symplectic_euler", "rk4")}, 300, args.rounds)
-    print(f"cape: rk4 step = {t['rk4'] / t['symplectic_euler']:.2f} symplectic_euler steps "
-          f"({t['rk4'] * 1e6:.0f} vs {t['symplectic_euler'] * 1e6:.0f} us)")
+    if "rk4" in args.parts:
+        cape = "scenes/cape.yaml"
+        t = seconds_per_step({m: sandbox.Simulation(cape, arch=args.arch, integrator=m)
+                              for m in ("symplectic_euler", "rk4")}, 300, args.rounds)
+        print(f"cape: rk4 step = {t['rk4'] / t['symplectic_euler']:.2f} symplectic_euler steps "
+              f"({t['rk4'] * 1e6:.0f} vs {t['symplectic_euler'] * 1e6:.0f} us)")
+    if "implicit" in args.parts:
+        implicit(args.arch, args.rounds)
+    if "relaxation" in args.parts:
+        relaxation(args.arch, args.rounds)
+    if "sizes" in args.parts:
+        sizes(args.arch, args.rounds, args.sizes)
 
-    sims = {"euler": sandbox.Simulation(cloth(128), arch=args.arch),
-            "rk4": sandbox.Simulation(cloth(128, "rk4"), arch=args.arch),
-            "relax1": sandbox.Simulation(cloth(128, iterations=1), arch=args.arch),
-            "relax11": sandbox.Simulation(cloth(128, iterations=11), arch=args.arch)}
-    t = seconds_per_step(sims, 50, args.rounds)
+
+def relaxation(arch: str, rounds: int) -> None:
+    sims = {"euler": sandbox.Simulation(cloth(128), arch=arch),
+            "rk4": sandbox.Simulation(cloth(128, "rk4"), arch=arch),
+            "relax1": sandbox.Simulation(cloth(128, iterations=1), arch=arch),
+            "relax11": sandbox.Simulation(cloth(128, iterations=11), arch=arch)}
+    t = seconds_per_step(sims, 50, rounds)
     # rk4 = 4 evaluations + 4 stage updates; symplectic Euler = 1 + 1: an evaluation with its update
     evaluation = (t["rk4"] - t["euler"]) / 3
     relax10 = t["relax11"] - t["relax1"]
@@ -74,11 +109,13 @@ def main():
           f"~ {evaluation * 1e6:.0f} us; 10 relaxation passes (distance, structural) {relax10 * 1e6:.0f} us "
           f"= {relax10 / evaluation:.2f} force evaluations")
 
-    sims = {n: sandbox.Simulation(cloth(n), arch=args.arch) for n in args.sizes}
-    t = seconds_per_step(sims, 40, args.rounds)
-    base = t[args.sizes[0]] / args.sizes[0] ** 2
+
+def sizes(arch: str, rounds: int, sizes: list[int]) -> None:
+    sims = {n: sandbox.Simulation(cloth(n), arch=arch) for n in sizes}
+    t = seconds_per_step(sims, 40, rounds)
+    base = t[sizes[0]] / sizes[0] ** 2
     print(f"{'cloth':>9s} {'us/step':>9s} {'ns/particle-step':>17s} {'vs smallest':>12s}")
-    for n in args.sizes:
+    for n in sizes:
         per = t[n] / n ** 2
         print(f"{n:4d}x{n:<4d} {t[n] * 1e6:9.0f} {per * 1e9:17.1f} {per / base:11.2f}x")
 
