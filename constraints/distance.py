@@ -28,13 +28,13 @@ from pydantic import BaseModel, ConfigDict, Field, Strict
 from sandbox import Constraint, register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
 
-__all__ = ["Distance", "DistanceParams", "colour_pairs"]
+__all__ = ["Distance", "DistanceParams", "PairSelection", "colour_pairs"]
 
 Family = Literal["all", "structural", "shear", "bending", "explicit"]
 
 
-class DistanceParams(BaseModel):
-    """Scene keys of ``{type: distance}``."""
+class PairSelection(BaseModel):
+    """Which pairs a distance-like constraint acts on: springs by family and body, or listed pairs."""
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     springs: Union[Family, list[Family]] = Field(
@@ -45,6 +45,11 @@ class DistanceParams(BaseModel):
     pairs: list[tuple[Annotated[int, Strict(), Field(ge=0)], Annotated[int, Strict(), Field(ge=0)]]] | None = Field(
         None, description="explicit particle pairs (global indices) instead of springs; "
                           "rest length: their initial distance")
+
+
+class DistanceParams(PairSelection):
+    """Scene keys of ``{type: distance}``."""
+
     max_stretch: Annotated[float, Strict(), Field(ge=0)] | None = Field(
         None, description="inequality |xi - xj| <= (1 + max_stretch) l0 instead of |xi - xj| = l0")
 
@@ -96,8 +101,8 @@ class Distance(Constraint):
 
     # -- set-up ---------------------------------------------------------------
 
-    def _select(self, arrays) -> tuple[np.ndarray, np.ndarray]:
-        """The constrained pairs (global indices) and their rest lengths."""
+    def _select(self, arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The constrained pairs (global indices), their rest lengths and spring families (-1: a listed pair)."""
         n = len(arrays.positions)
         if self.pairs is not None:
             pairs = np.array(self.pairs, dtype=np.int64).reshape(-1, 2)
@@ -106,7 +111,7 @@ class Distance(Constraint):
             if np.any(pairs[:, 0] == pairs[:, 1]):
                 raise ValueError("a distance pair needs two distinct particles")
             rest = np.linalg.norm(arrays.positions[pairs[:, 1]] - arrays.positions[pairs[:, 0]], axis=1)
-            return pairs, rest
+            return pairs, rest, np.full(len(pairs), -1)
         keep = np.ones(len(arrays.springs), dtype=bool)
         if "all" not in self.families:
             keep &= np.isin(arrays.family, [FAMILY_NAMES.index(f) for f in self.families])
@@ -118,14 +123,15 @@ class Distance(Constraint):
             in_body = np.zeros_like(keep)
             in_body[layouts[0].first_spring:layouts[0].first_spring + layouts[0].spring_count] = True
             keep &= in_body
-        return arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep]
+        return arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep], arrays.family[keep]
 
     def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
         super().bind(system, method, omega)
-        pairs, rest = self._select(system.arrays)
+        pairs, rest, family = self._select(system.arrays)
         colours = colour_pairs(pairs, system.n)
         order = np.argsort(colours, kind="stable")
         pairs, rest = pairs[order], rest[order]
+        self.pair_family = family[order]  # per constrained pair, in colour order (for subclasses)
         self.count = len(pairs)
         self.bounds = np.searchsorted(colours[order], np.arange(colours.max() + 2 if self.count else 1)).tolist()
         m = max(self.count, 1)

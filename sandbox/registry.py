@@ -24,6 +24,7 @@ INTEGRATORS = Registry("integrator", Integrator, {
 
 CONSTRAINTS = Registry("constraint", Constraint, {
     "distance": "constraints.distance:Distance",
+    "xpbd": "constraints.xpbd:XPBD",
 }, group="cloth_sandbox.constraints")
 
 register_integrator = INTEGRATORS.register

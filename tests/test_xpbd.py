@@ -1,0 +1,113 @@
+"""XPBD (issue 15): a hanging chain stretches as springs of stiffness 1/compliance would, at any
+iteration count that converges and any dt; plain projection's stretch falls with every iteration."""
+
+import numpy as np
+import pytest
+
+import sandbox
+from sandbox.scene import SceneError, load_scene
+
+N, L0, M, G = 8, 0.1, 0.1, 9.81   # beads below the pin, link length [m], bead mass [kg], gravity [m/s^2]
+ALPHA, DT = 1e-5, 1e-3            # compliance [m/N] (1e5 N/m), step [s]: alpha m / dt^2 = 1, not trivially converged
+#: segment k from the pin carries the N - k beads below it: stretch (N - k) m g alpha
+TARGET = (N - np.arange(N)) * M * G * ALPHA
+
+
+def chain_scene(kind, integrator="symplectic_euler"):
+    """The pin and N beads hanging straight down at rest length; drag damps the settling."""
+    particles = [{"position": [0.0, 1.0 - k * L0, 0.0], "mass": M, "pinned": k == 0} for k in range(N + 1)]
+    constraint = {"type": kind, "pairs": [[k, k + 1] for k in range(N)]}
+    if kind == "xpbd":
+        constraint["compliance"] = ALPHA
+    return {"dt": DT, "integrator": integrator, "drag": 0.5,
+            "bodies": [{"type": "particles", "particles": particles}], "constraints": [constraint]}
+
+
+def stretch(sim):
+    return np.linalg.norm(np.diff(sim.positions(), axis=0), axis=1) - L0
+
+
+def settle(sim, iterations, dt=DT, duration=2.0):
+    """The segments' stretch [m] after ``duration`` from rest length (the chain is at rest by then)."""
+    sim.reset()
+    sim.dt, sim.solver.iterations = dt, iterations
+    sim.step(int(round(duration / dt)))
+    assert np.abs(sim.velocities()).max() < 1e-6  # settled
+    return stretch(sim)
+
+
+@pytest.fixture(scope="module")
+def chains():
+    return {kind: sandbox.Simulation(chain_scene(kind), precision="f64", fused=True) for kind in ("xpbd", "distance")}
+
+
+@pytest.mark.parametrize("iterations", [20, 50])
+@pytest.mark.parametrize("dt", [DT, DT / 2, 2 * DT])
+def test_chain_stretches_by_compliance_times_the_weight_below(chains, iterations, dt):
+    s = settle(chains["xpbd"], iterations, dt)
+    np.testing.assert_allclose(s, TARGET, rtol=0.03)
+
+
+def test_fewer_iterations_beside_plain_projection(chains, capsys):
+    xpbd = {it: settle(chains["xpbd"], it) for it in (5, 10, 20)}
+    plain = {it: settle(chains["distance"], it) for it in (5, 10, 20)}
+    with capsys.disabled():
+        print(f"\ntop segment's stretch [m], target {TARGET[0]:.4g}")
+        for it in (5, 10, 20):
+            print(f"  {it:>2} iterations: xpbd {xpbd[it][0]:.4g}, distance {plain[it][0]:.4g}")
+    # xpbd tends to its target from above; 10 iterations already meet it on this chain
+    assert xpbd[5][0] > xpbd[10][0] > TARGET[0]
+    np.testing.assert_allclose(xpbd[10], TARGET, rtol=0.01)
+    # plain projection has no target: its stretch is far below any spring's and falls with every iteration
+    assert TARGET[0] / 3 > plain[5][0] > 2 * plain[10][0] > 4 * plain[20][0] > 0
+
+
+@pytest.fixture(scope="module")
+def chain_for_integrators():
+    return sandbox.Simulation(chain_scene("xpbd"), precision="f64")
+
+
+@pytest.mark.parametrize("path", ["fused", "python"])
+def test_every_integrator_keeps_the_xpbd_equilibrium(chain_for_integrators, integrator, path):
+    sim = chain_for_integrators
+    sim.fused = path == "fused"
+    sim.set_integrator(integrator)
+    sim.reset()
+    sim.solver.iterations = 20
+    x = sim.positions()
+    below = np.concatenate([[0.0], np.cumsum(L0 + TARGET)])   # hung at the target stretch, at rest
+    for p in range(1, N + 1):
+        sim.system.set_particle(p, x[0] - [0.0, below[p], 0.0], (0.0, 0.0, 0.0))
+    sim.step(500)   # 0.5 s: about 15 periods of the chain's slowest longitudinal mode
+    assert sim.runs_fused == (path == "fused")
+    np.testing.assert_allclose(stretch(sim), TARGET, rtol=0.03)
+
+
+def test_compliance_per_family_and_body():
+    cloth = {"type": "cloth", "size": [0.3, 0.3], "resolution": [4, 4], "mass": 0.1,
+             "springs": {"structural": {"ks": 1.0}, "shear": {"ks": 1.0}, "bending": {"ks": 0.1}}}
+    scene = {"dt": 1e-3, "bodies": [{**cloth, "name": "a"}, {**cloth, "name": "b", "position": [1.0, 0.0, 0.0]}],
+             "constraints": [{"type": "xpbd", "body": "a", "compliance": {"structural": 1e-4, "bending": 0.5}},
+                             {"type": "xpbd", "body": "b", "springs": "shear", "compliance": 2e-3}]}
+    sim = sandbox.Simulation(scene, precision="f64")
+    a, b = sim.solver.constraints
+    assert a.count == 24 + 16 and b.count == 18   # a: structural 2*4*3, bending 2*4*2; b: shear 2*3*3
+    values, counts = np.unique(a.compliance.to_numpy()[:a.count], return_counts=True)
+    np.testing.assert_allclose(values, [1e-4, 0.5], rtol=1e-6)
+    assert counts.tolist() == [24, 16]
+    np.testing.assert_allclose(b.compliance.to_numpy()[:b.count], 2e-3, rtol=1e-6)
+
+
+@pytest.mark.parametrize("entry, key, message", [
+    ({"compliance": {"structural": 1e-4}, "springs": "shear"}, "constraints[0]", "mapping's keys"),
+    ({"compliance": {"stretch": 1e-4}}, "constraints[0].compliance", "structural"),
+    ({"compliance": -1.0}, "constraints[0].compliance", ">= 0"),
+    ({}, "constraints[0].compliance", "required"),
+])
+def test_bad_xpbd_entries_name_their_key(entry, key, message):
+    scene = chain_scene("xpbd")
+    scene["constraints"] = [{"type": "xpbd", **entry}]
+    with pytest.raises(SceneError) as info:
+        load_scene(scene)
+    text = str(info.value)
+    assert key in text and message in text, text
