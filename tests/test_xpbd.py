@@ -1,12 +1,15 @@
 """XPBD (issue 15): a hanging chain stretches as springs of stiffness 1/compliance would, at any
 iteration count that converges and any dt; plain projection's stretch falls with every iteration."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import sandbox
 from sandbox.scene import SceneError, load_scene
 
+SCENES = Path(__file__).resolve().parent.parent / "scenes"
 N, L0, M, G = 8, 0.1, 0.1, 9.81   # beads below the pin, link length [m], bead mass [kg], gravity [m/s^2]
 ALPHA, DT = 1e-5, 1e-3            # compliance [m/N] (1e5 N/m), step [s]: alpha m / dt^2 = 1, not trivially converged
 #: segment k from the pin carries the N - k beads below it: stretch (N - k) m g alpha
@@ -111,3 +114,23 @@ def test_bad_xpbd_entries_name_their_key(entry, key, message):
         load_scene(scene)
     text = str(info.value)
     assert key in text and message in text, text
+
+
+def test_scene_soft_cloth_keeps_its_stretch_the_stiff_one_is_at_the_rigid_end():
+    sim = sandbox.Simulation(SCENES / "xpbd_cloth.yaml", precision="f64")
+    arrays = sim.system.arrays
+    structural = arrays.family == 0
+    soft = structural & (np.arange(len(structural)) < len(structural) // 2)   # body 0's springs come first
+    stiff = structural & ~soft
+
+    def strain(iterations, dt=0.002):
+        sim.reset()
+        sim.dt, sim.solver.iterations = dt, iterations
+        sim.step(int(round(0.5 / dt)))   # 0.5 s: falling, the held corners stretched
+        x = sim.positions()
+        e = np.linalg.norm(x[arrays.springs[:, 1]] - x[arrays.springs[:, 0]], axis=1) / arrays.rest_lengths - 1
+        return e[soft].mean(), e[stiff].mean()
+
+    (soft10, stiff10), (soft40, stiff40), (soft_dt, _) = strain(10), strain(40), strain(10, dt=0.001)
+    assert soft10 > 0.02 and soft40 == pytest.approx(soft10, rel=0.01) and soft_dt == pytest.approx(soft10, rel=0.05)
+    assert stiff10 < soft10 / 50 and stiff40 < stiff10 / 3   # rigid end: every iteration stiffens it
