@@ -98,6 +98,16 @@ class XPBD(Distance):
             values = system.to_float(alpha)
             runtime.write(lambda: self._load_compliance(values))
 
+    def compliance_energy(self) -> float:
+        """The energy the compliant pairs store now, sum of C^2 / (2 alpha) over alpha > 0 [J] (read back)."""
+        if not self.count:
+            return 0.0
+        x, ends = self.system.x.to_numpy().astype(np.float64), self.ends.to_numpy()[:self.count]
+        c = np.linalg.norm(x[ends[:, 1]] - x[ends[:, 0]], axis=1) - self.rest.to_numpy()[:self.count]
+        alpha = self.compliance.to_numpy()[:self.count].astype(np.float64)
+        soft = alpha > 0
+        return float(np.sum(c[soft] ** 2 / (2 * alpha[soft])))
+
     @ti.kernel
     def _load_compliance(self, values: ti.types.ndarray()):
         for k in range(values.shape[0]):

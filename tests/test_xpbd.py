@@ -51,6 +51,13 @@ def test_chain_stretches_by_compliance_times_the_weight_below(chains, iterations
     np.testing.assert_allclose(s, TARGET, rtol=0.03)
 
 
+def test_compliance_energy_is_the_springs_energy(chains):
+    settle(chains["xpbd"], 20)
+    tension = (N - np.arange(N)) * M * G
+    assert chains["xpbd"].solver.constraints[0].compliance_energy() == pytest.approx(
+        0.5 * ALPHA * np.sum(tension ** 2), rel=1e-3)   # sum (alpha T)^2 / (2 alpha)
+
+
 def test_fewer_iterations_beside_plain_projection(chains, capsys):
     xpbd = {it: settle(chains["xpbd"], it) for it in (5, 10, 20)}
     plain = {it: settle(chains["distance"], it) for it in (5, 10, 20)}
