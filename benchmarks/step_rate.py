@@ -70,7 +70,7 @@ def sandbox_scene(integrator: str, ball: bool = True, particles: bool = False) -
     if ball:  # one projection a step, as the example treats the ball once a substep
         scene["obstacles"] = [{"type": "sphere", "center": [0, 0, 0], "radius": 0.3, "margin": 0.0,
                                "stiffness": 0.0, "damping": 0.0, "friction": 0.0}]
-        scene["constraints"] = [{"type": "relaxation", "iterations": 1}]
+        scene["relaxation"] = {"iterations": 1}
     if particles:  # the same particles and springs, as an explicit body
         from sandbox.build import build_arrays
         arrays = build_arrays(sandbox.load_scene(scene))

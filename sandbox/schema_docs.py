@@ -25,13 +25,9 @@ def scene_schema() -> dict:
     dropped so an editor shows the description instead. Descriptions,
     defaults, ranges and the ``type`` discriminators are kept.
     """
-    from .scene import RelaxationSpec, Scene
+    from .scene import Scene
 
     schema = Scene.model_json_schema()
-    # the solver settings are a constraints entry of their own shape: list them for completion
-    schema["$defs"]["RelaxationSpec"] = RelaxationSpec.model_json_schema()
-    constraints = schema["properties"]["constraints"]
-    constraints["items"] = {"anyOf": [{"$ref": "#/$defs/RelaxationSpec"}, constraints["items"]]}
     for model in [schema, *schema.get("$defs", {}).values()]:
         for key, prop in model.get("properties", {}).items():
             if prop.get("title") == key.replace("_", " ").title():

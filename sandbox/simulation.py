@@ -126,8 +126,6 @@ class Simulation:
     def _build_solver(self) -> ConstraintSolver:
         instances = []
         for k, spec in enumerate(self.scene.constraints):
-            if spec.type == "relaxation":
-                continue
             try:
                 instances.append(CONSTRAINTS.get(spec.type)(**spec.params))
             except (PluginError, TypeError, ValueError) as exc:

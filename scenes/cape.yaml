@@ -62,4 +62,4 @@ camera:                       # frames the carousel: the runner circles x = -1.6
   target: [-1.6, 0.6, 0.0]
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.04}
-  - {type: relaxation, iterations: 6}   # residual ~1 mm; 10 passes cost a third more per step
+relaxation: {iterations: 6}   # residual ~1 mm; 10 passes cost a third more per step

@@ -27,4 +27,4 @@ obstacles:
   - {type: capsule, name: log, a: [0.45, 0.08, -0.4], b: [0.45, 0.08, 0.4], radius: 0.08}
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.05}
-  - {type: relaxation, iterations: 10}
+relaxation: {iterations: 10}

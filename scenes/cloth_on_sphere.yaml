@@ -26,4 +26,4 @@ obstacles:
   - {type: plane, name: ground, point: [0.0, 0.0, 0.0], normal: [0.0, 1.0, 0.0]}
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.05}
-  - {type: relaxation, iterations: 10}
+relaxation: {iterations: 10}

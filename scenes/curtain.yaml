@@ -38,4 +38,4 @@ bodies:
 wind: {direction: [0.0, 0.0, 1.0], speed: 1.5, coupling: 0.6, gust: 0.8, gust_frequency: 0.4}
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.05}
-  - {type: relaxation, iterations: 8}
+relaxation: {iterations: 8}

@@ -25,5 +25,5 @@ bodies:
 wind: {direction: [1.0, 0.0, 0.3], speed: 5.0, coupling: 2.0, gust: 0.5, gust_frequency: 1.0}
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.05}
-  - {type: relaxation, iterations: 8}
+relaxation: {iterations: 8}
 camera: {position: [0.6, 1.4, 3.5], target: [0.6, 1.3, 0.0]}

@@ -32,4 +32,4 @@ bodies:
       - {at: top_right, motion: {type: keyframes, keys: [{time: 0.0}, {time: 1.5, offset: [-0.2, 0.0, 0.0]}]}}
 constraints:
   - {type: distance, springs: [structural, shear], max_stretch: 0.1}
-  - {type: relaxation, iterations: 12}
+relaxation: {iterations: 12}

@@ -58,4 +58,4 @@ bodies:
       - {i: 18, j: 19, ks: 5.0, kd: 0.001}
 constraints:
   - {type: distance}
-  - {type: relaxation, iterations: 40}
+relaxation: {iterations: 40}

@@ -24,8 +24,7 @@ def chain_scene(n=12, l0=0.1, iterations=40, method="gauss_seidel", integrator="
     springs = [{"i": k, "j": k + 1, "ks": 1.0, "kd": 0.001} for k in range(n - 1)]
     return {"dt": dt, "integrator": integrator,
             "bodies": [{"type": "particles", "particles": particles, "springs": springs}],
-            "constraints": [{"type": "distance"},
-                            {"type": "relaxation", "iterations": iterations, "method": method}]}
+            "constraints": [{"type": "distance"}], "relaxation": {"iterations": iterations, "method": method}}
 
 
 def link_strain(x, l0=0.1):
@@ -45,8 +44,8 @@ def sphere_cloth_scene(n=24):
                         "springs": {"structural": {"ks": 30.0, "kd": 0.02}, "shear": {"ks": 8.0, "kd": 0.01},
                                     "bending": {"ks": 0.5, "kd": 0.002}}}],
             "obstacles": [{"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": 0.3}],
-            "constraints": [{"type": "distance", "springs": "structural", "max_stretch": 0.05},
-                            {"type": "relaxation", "iterations": 10}]}
+            "constraints": [{"type": "distance", "springs": "structural", "max_stretch": 0.05}],
+            "relaxation": {"iterations": 10}}
 
 
 # --------------------------------------------------------------------------- distance projection
@@ -109,13 +108,13 @@ def test_pinned_points_do_not_move_bit_for_bit(integrator):
 
 
 def test_max_stretch_bounds_every_spring_after_relaxation():
-    def hang(constraints):
+    def hang(constraints, relaxation=None):
         scene = {"dt": 0.002, "integrator": "symplectic_euler",
                  "bodies": [{"type": "cloth", "size": [0.6, 0.6], "resolution": [12, 12], "mass": 0.5,
                              "position": [0.0, 1.0, 0.0], "pins": ["top_left", "top_right"],
                              "springs": {"structural": {"ks": 3.0, "kd": 0.01}, "shear": {"ks": 1.0, "kd": 0.0},
                                          "bending": {"ks": 0.1, "kd": 0.0}}}],
-                 "constraints": constraints}
+                 "constraints": constraints, "relaxation": relaxation or {}}
         sim = sandbox.Simulation(scene, precision="f64")
         sim.step(400)
         arrays = sim.system.arrays
@@ -124,7 +123,7 @@ def test_max_stretch_bounds_every_spring_after_relaxation():
         return (length / arrays.rest_lengths).max(), sim.constraint_residual
 
     soft, _ = hang([])
-    bounded, residual = hang([{"type": "distance", "max_stretch": 0.1}, {"type": "relaxation", "iterations": 60}])
+    bounded, residual = hang([{"type": "distance", "max_stretch": 0.1}], {"iterations": 60})
     assert soft > 1.3  # the soft springs alone stretch far past the bound
     assert bounded <= 1.1 + 1e-3
     assert residual < 1e-3 * 0.6 / 11
@@ -319,7 +318,7 @@ def test_reset_and_integrator_switch_keep_constraints_working():
 
 def test_tolerance_stops_relaxation_early():
     scene = chain_scene(iterations=500)
-    scene["constraints"][1]["tolerance"] = 1e-5
+    scene["relaxation"]["tolerance"] = 1e-5
     sim = sandbox.Simulation(scene, precision="f64")
     sim.step(50)
     assert 1 <= sim.constraint_iterations < 500
@@ -332,13 +331,16 @@ def test_scene_errors_point_at_constraint_keys(tmp_path):
                     "bodies: [{type: particles, particles: [{position: [0, 0, 0]}]}]\n"
                     "constraints:\n"
                     "  - {type: distance, max_strech: 0.1}\n"
-                    "  - {type: relaxation, iterations: 0}\n"
-                    "  - {type: distanse}\n")
+                    "  - {type: relaxation, iterations: 20, method: jacobi}\n"
+                    "  - {type: distanse}\n"
+                    "relaxation: {iterations: 0}\n")
     with pytest.raises(sandbox.SceneError) as err:
         load_scene(path)
     text = str(err.value)
     assert "bad.yaml:4:" in text and "did you mean 'max_stretch'" in text
-    assert "constraints[1].iterations: expected a number >= 1" in text
+    assert "relaxation.iterations: expected a number >= 1" in text
+    assert ("constraints[1].type: the relaxation settings are a top-level key now: remove this entry and write "
+            "'relaxation: {iterations: 20, method: 'jacobi'}'") in text
     assert "unknown constraint 'distanse'; did you mean 'distance'?" in text
     base = {"dt": 0.01, "bodies": [{"type": "particles", "particles": [{"position": [0.0, 0.0, 0.0]}]}]}
     for key, value, message in [
@@ -348,7 +350,7 @@ def test_scene_errors_point_at_constraint_keys(tmp_path):
             ("obstacles", [{"type": "sphere", "radius": 0.1, "friction": -1.0}], "obstacles[0].friction"),
             ("obstacles", [{"radius": 0.1}], "missing 'type'; expected one of 'sphere', 'plane'"),
             ("constraints", [{"type": "distance", "max_stretch": -0.1}], "constraints[0].max_stretch"),
-            ("constraints", [{"type": "relaxation", "method": "sor"}], "'gauss_seidel' or 'jacobi'")]:
+            ("relaxation", {"method": "sor"}, "'gauss_seidel' or 'jacobi'")]:
         with pytest.raises(sandbox.SceneError, match=re.escape(message)):
             load_scene({**base, key: value})
     with pytest.raises(sandbox.SceneError, match="pinned: true"):
@@ -385,11 +387,11 @@ class Floor(sandbox.Constraint):
 def test_a_constraint_offering_one_method_is_refused_the_other_and_runs_with_its_own(tmp_path):
     (tmp_path / "floor.py").write_text(FLOOR)
     scene = {"dt": 0.01, "bodies": [{"type": "particles", "particles": [{"position": [0.0, 0.5, 0.0]}]}],
-             "constraints": [{"type": str(tmp_path / "floor.py")}, {"type": "relaxation", "method": "jacobi"}]}
+             "constraints": [{"type": str(tmp_path / "floor.py")}], "relaxation": {"method": "jacobi"}}
     with pytest.raises(sandbox.SceneError, match=r"constraints\[0\]\.type: constraint '.*floor.py' offers only "
                                                  r"gauss_seidel relaxation, not jacobi"):
         load_scene(scene)
-    scene["constraints"][1]["method"] = "gauss_seidel"
+    scene["relaxation"]["method"] = "gauss_seidel"
     sim = sandbox.Simulation(scene, precision="f64")
     sim.step(100)   # falls 0.5 m in 0.32 s, then rests on the floor
     assert sim.positions()[0, 1] == 0.0 and abs(sim.velocities()[0, 1]) < 0.1

@@ -11,14 +11,14 @@ from typing import Any
 from pydantic import TypeAdapter, ValidationError
 
 from ..limits import Limits, f32_issues, memory_issues
-from .errors import _error_message
+from .errors import _error_message, _yaml_text
 from .models import Body, ConstraintSpec, IntegratorChoice, IntegratorSpec, ParticlesBody, PinGroup, \
     RelaxationSpec, Scene
 
 def _semantic_issues(scene: Scene) -> list[tuple[tuple, str]]:
     """Checks that need more than one key or a registry: indices in range, distinct ends, pins, plugins."""
     return _checks(list(enumerate(scene.bodies)), scene.integrator, list(enumerate(scene.constraints)),
-                   list(scene.bodies))
+                   list(scene.bodies), scene.relaxation.method)
 
 
 def _partial_semantic_issues(data: dict, errors: list[dict]) -> list[tuple[tuple, str]]:
@@ -45,16 +45,19 @@ def _partial_semantic_issues(data: dict, errors: list[dict]) -> list[tuple[tuple
     bodies = valid_items("bodies", TypeAdapter(Body))
     raw_bodies = data.get("bodies")
     complete = isinstance(raw_bodies, list) and len(bodies) == len(raw_bodies)
+    method = None
+    if not any(loc[:1] == ("relaxation",) for loc in locs):
+        method = RelaxationSpec.model_validate(data.get("relaxation") or {}).method
     return _checks(bodies, integrator, valid_items("constraints", TypeAdapter(ConstraintSpec)),
-                   [body for _, body in bodies] if complete else None)
+                   [body for _, body in bodies] if complete else None, method)
 
 
 def _checks(bodies: list[tuple[int, Any]], integrator, constraints: list[tuple[int, ConstraintSpec]],
-            all_bodies: list | None):
+            all_bodies: list | None, method: str | None):
     issues = [issue for b, body in bodies for issue in _body_issues(b, body)]
     if integrator is not None:
         issues += _integrator_issues(integrator)
-    return issues + _constraint_issues(constraints, all_bodies)
+    return issues + _constraint_issues(constraints, all_bodies, method)
 
 
 def _integrator_issues(spec: str | IntegratorSpec) -> list[tuple[tuple, str]]:
@@ -117,34 +120,31 @@ def _body_issues(b: int, body) -> list[tuple[tuple, str]]:
     return issues
 
 
-def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: list | None) -> list[tuple[tuple, str]]:
-    """Resolve each constraint plugin, check its parameters against its ``params_model`` and, when
-    every body is valid (``bodies``), against the scene with the plugin's ``check_scene``."""
+def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: list | None,
+                       method: str | None) -> list[tuple[tuple, str]]:
+    """Resolve each constraint plugin, check that it offers the relaxation ``method`` (when valid),
+    check its parameters against its ``params_model`` and, when every body is valid (``bodies``),
+    against the scene with the plugin's ``check_scene``."""
     from ..registry import CONSTRAINTS  # (the registry imports the plugin base classes, and Taichi)
     from ..plugins import PluginError
 
     issues = []
-    relaxations = [k for k, spec in constraints if spec.type == "relaxation"]
-    issues += [(("constraints", k, "type"), "only one 'relaxation' entry is allowed") for k in relaxations[1:]]
-    method = "gauss_seidel"
     for k, spec in constraints:
         if spec.type == "relaxation":
-            method = spec.params.get("method", method)
-    for k, spec in constraints:
-        cls = None
-        if spec.type == "relaxation":
-            model, params = RelaxationSpec, {"type": "relaxation", **spec.params}
-        else:
-            try:
-                cls = CONSTRAINTS.get(spec.type)
-            except PluginError as exc:
-                issues.append((("constraints", k, "type"), str(exc)))
-                continue
-            model, params = getattr(cls, "params_model", None), spec.params
-            if method not in cls.methods:
-                issues.append((("constraints", k, "type"),
-                               f"constraint '{spec.type}' offers only {' and '.join(cls.methods)} relaxation, "
-                               f"not {method} (set the relaxation method to {cls.methods[0]})"))
+            settings = ", ".join(f"{key}: {_yaml_text(value)}" for key, value in spec.params.items())
+            issues.append((("constraints", k, "type"), "the relaxation settings are a top-level key now: "
+                           f"remove this entry and write 'relaxation: {{{settings}}}'"))
+            continue
+        try:
+            cls = CONSTRAINTS.get(spec.type)
+        except PluginError as exc:
+            issues.append((("constraints", k, "type"), str(exc)))
+            continue
+        model, params = getattr(cls, "params_model", None), spec.params
+        if method is not None and method not in cls.methods:
+            issues.append((("constraints", k, "type"),
+                           f"constraint '{spec.type}' offers only {' and '.join(cls.methods)} relaxation, "
+                           f"not {method} (set relaxation.method to {cls.methods[0]})"))
         if model is not None:
             try:
                 params = model.model_validate(params)

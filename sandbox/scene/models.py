@@ -313,8 +313,8 @@ class ConstraintSpec(_Spec):
     """A constraint plugin chosen by ``type``; its other keys are the plugin's parameters."""
 
     model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
-    type: str = Field(description="constraint id ('distance'), 'package.module:Class', './file.py:Class', "
-                                  "or 'relaxation' for the solver settings")
+    type: str = Field(description="constraint id ('distance'), 'package.module:Class' or './file.py:Class' "
+                                  "(see 'cloth-sandbox plugins')")
 
     @property
     def params(self) -> dict[str, Any]:
@@ -324,7 +324,6 @@ class ConstraintSpec(_Spec):
 class RelaxationSpec(_Spec):
     """How the position constraints are solved each step (iterated relaxation)."""
 
-    type: Literal["relaxation"]
     iterations: Annotated[int, Strict(), Field(ge=1, le=10_000)] = Field(
         10, description="passes over all position constraints per step")
     tolerance: NonNegativeFloat = Field(
@@ -385,7 +384,9 @@ class Scene(_Spec):
                                       "the particles collide with")
     constraints: list[ConstraintSpec] = Field(
         default_factory=list, description="position constraints, applied in this order after each step "
-                                          "(obstacle collisions last), and at most one 'relaxation' entry")
+                                          "(obstacle collisions last)")
+    relaxation: RelaxationSpec = Field(default_factory=RelaxationSpec,
+                                       description="how the constraints are solved: iterations, method, tolerance")
 
     @field_validator("integrator", mode="before")
     @classmethod
@@ -401,11 +402,3 @@ class Scene(_Spec):
     @property
     def integrator_params(self) -> dict[str, Any]:
         return {} if isinstance(self.integrator, str) else self.integrator.params
-
-    @property
-    def relaxation(self) -> RelaxationSpec:
-        """The solver settings: the scene's ``relaxation`` entry or the defaults."""
-        for spec in self.constraints:
-            if spec.type == "relaxation":
-                return RelaxationSpec.model_validate({"type": "relaxation", **spec.params})
-        return RelaxationSpec(type="relaxation")
