@@ -141,3 +141,23 @@ def test_scene_soft_cloth_keeps_its_stretch_the_stiff_one_is_at_the_rigid_end():
     (soft10, stiff10), (soft40, stiff40), (soft_dt, _) = strain(10), strain(40), strain(10, dt=0.001)
     assert soft10 > 0.02 and soft40 == pytest.approx(soft10, rel=0.01) and soft_dt == pytest.approx(soft10, rel=0.05)
     assert stiff10 < soft10 / 50 and stiff40 < stiff10 / 3   # rigid end: every iteration stiffens it
+
+
+def test_energy_command_takes_substeps_and_iterations(tmp_path, monkeypatch):
+    import csv
+
+    import yaml
+
+    from sandbox.cli import main
+    from sandbox.lectures import energy
+
+    seen, record = [], energy.record_energy
+    monkeypatch.setattr(energy, "record_energy",
+                        lambda sim, *a: seen.append((sim.dt, sim.solver.iterations)) or record(sim, *a))
+    path, table = tmp_path / "chain.yaml", tmp_path / "chain.csv"
+    path.write_text(yaml.safe_dump(chain_scene("xpbd")))
+    assert main(["energy", str(path), "--integrators", "symplectic_euler", "--substeps", "4", "--iterations", "3",
+                 "--duration", "0.01", "--samples", "5", "--csv", str(table)]) == 0
+    assert seen == [(pytest.approx(DT / 4), 3)]
+    dts = [float(row["dt_s"]) for row in csv.DictReader(table.open())]
+    assert len(dts) > 1 and dts == pytest.approx([DT / 4] * len(dts))

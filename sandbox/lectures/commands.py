@@ -67,6 +67,11 @@ def add_commands(sub, overrides, positive) -> None:
     energy.add_argument("--samples", type=positive(int), default=400, metavar="N",
                         help="samples per integrator (400)")
     energy.add_argument("--precision", choices=PRECISIONS, default="f64", help="float precision (default f64)")
+    energy.add_argument("--substeps", type=positive(int), default=1, metavar="N",
+                        help="split every step of dt into N steps of dt / N ('small steps'; default 1)")
+    energy.add_argument("--iterations", type=positive(int), metavar="M",
+                        help="relaxation passes per step instead of the scene's (with --substeps: "
+                             "N substeps x M iterations against 1 x N M at the same passes)")
     energy.set_defaults(func=_energy)
 
     from ..cli import _size
@@ -178,18 +183,27 @@ def _energy(args) -> int:
         series = []
         for name in names:
             sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=name)
+            _substeps_and_iterations(sim, args)
             series.append(record_energy(sim, args.duration, args.samples))
             s = series[-1]
             end = f"diverged at t = {s.diverged:.4g} s" if s.diverged is not None else f"{args.duration:g} s"
             print(f"{scene.name}: {name:<18} {end:<24} total + dissipated drifted by {s.budget_drift():.3g} J")
         plot_path, csv_path = (_per_scene(t, path, args) for t in (output, args.csv))
         if plot_path is not None:
-            plot(plot_path, series, f"{scene.name}: energy, dt = {scene.dt:g} s")
+            passes = f", {sim.solver.iterations} iterations" if sim.solver else ""
+            plot(plot_path, series, f"{scene.name}: energy, dt = {sim.dt:g} s{passes}")
             print(f"wrote {plot_path}")
         if csv_path is not None:
             write_csv(csv_path, series)
             print(f"wrote {csv_path}")
     return EXIT_OK
+
+
+def _substeps_and_iterations(sim, args) -> None:
+    """``--substeps N``: steps of dt / N; ``--iterations M``: relaxation passes a step."""
+    sim.dt = sim.dt / args.substeps
+    if args.iterations is not None:
+        sim.solver.iterations = args.iterations
 
 
 def _per_scene(target, path, args):
