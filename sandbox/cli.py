@@ -136,6 +136,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="with --frames: use DIR even if it is not empty (its old frame_*.png are removed)")
     render.add_argument("--follow-symlinks", action="store_true",
                         help="write to the target of an output (or --frames DIR) that is a symbolic link")
+    render.add_argument("more_scenes", nargs="*", type=Path, metavar="SCENE ...",
+                        help="more scene files: one video each (a batch run, see --sweep)")
+    from .lectures.commands import add_batch_options  # --sweep, --jobs, --ray: sandbox/lectures/sweep.py
+    add_batch_options(render)
     render.set_defaults(func=_render)
 
     validate = sub.add_parser("validate", parents=[overrides], help="check scene files",
@@ -235,9 +239,12 @@ def _view(args) -> int:
 
 
 def _render(args) -> int:
+    from .lectures.commands import render_batch
     from .runner import Runner
     from .viewer.video import ViewerVideo
 
+    if args.more_scenes or args.sweep:  # several videos: sandbox/lectures/sweep.py
+        return render_batch(args)
     scene = _on_frames(args, _load(args))
     output = args.output or Path(f"{args.scene.stem if args.scene else 'cape'}.mp4")  # the file's name, not the title
     frames = max(1, round(args.duration * args.fps))

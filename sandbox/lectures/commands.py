@@ -1,4 +1,5 @@
-"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``compare``, ``export``.
+"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``compare``, ``export``, and
+the batch runs (several scenes, ``--sweep``, ``--jobs``, ``--ray``) of those and of ``render``.
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
 :mod:`sandbox.cli` and raises what ``cli._run`` turns into the documented codes.
@@ -20,6 +21,19 @@ def _integrator_list(text: str) -> str:
     return text
 
 
+def add_batch_options(parser) -> None:
+    """``--sweep``, ``--jobs``, ``--ray``: for the lecture commands and ``render``."""
+    batch = parser.add_argument_group("sweeps and batch runs")
+    batch.add_argument("--sweep", action="append", default=[], metavar="KEY=V1,V2,...",
+                       help="run once per value (YAML values, as --set), e.g. --sweep dt=1e-3,2e-3 or "
+                            "--sweep bodies.0.springs.structural.ks=500,1000; several multiply; the "
+                            "outputs get the value in their names")
+    batch.add_argument("--jobs", type=int, default=None, metavar="N",
+                       help="worker processes for several runs (default: the cores; 1: one after another)")
+    batch.add_argument("--ray", metavar="auto|ADDRESS",
+                       help="send the runs to a Ray cluster instead (pip install 'cloth-sandbox[ray]')")
+
+
 def add_commands(sub, overrides, positive) -> None:
     """Add the lecture commands to ``sub`` (the main parser's subparsers).
 
@@ -36,6 +50,7 @@ def add_commands(sub, overrides, positive) -> None:
                          help="comma-separated integrator ids (default: every registered integrator)")
     lecture.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
     lecture.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
+    add_batch_options(lecture)
 
     stability = sub.add_parser(
         "stability", parents=[lecture, overrides], help="the largest stable dt of each integrator",
@@ -135,13 +150,16 @@ def _stability(args) -> int:
     from .common import integrator_names
     from .stability import find_stable_dt, table
 
+    if _is_batch(args):
+        return run_batch(args, {"csv": lambda v: args.csv})
     names = integrator_names(args.integrators)
     csv_path = check_output(args.csv) if args.csv else None
     rows = []
     for path, scene in _scenes(args):
         results = []
         for name in names:
-            print(f"stability: {scene.name}, {name} ...", file=sys.stderr, flush=True)
+            if sys.stderr.isatty():
+                print(f"stability: {scene.name}, {name} ...", file=sys.stderr, flush=True)
             sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=name)
             results.append(find_stable_dt(sim, args.duration, rel_tol=args.rel_tol))
         print(table(results, f"{scene.name} ({path}): over {args.duration:g} s, scene dt = {scene.dt:g} s, "
@@ -172,8 +190,10 @@ def _energy(args) -> int:
     from .common import DEFAULT_COMPARISON, integrator_names, require
     from .energy import plot, record_energy, write_csv
 
-    names = integrator_names(args.integrators, DEFAULT_COMPARISON)
     output = args.output if args.output is not None or args.csv is not None else Path("energy.png")
+    if _is_batch(args):
+        return run_batch(args, {"output": lambda v: output, "csv": lambda v: args.csv})
+    names = integrator_names(args.integrators, DEFAULT_COMPARISON)
     if output is not None:
         require("matplotlib", "plots", "the energy plot")  # before anything runs
     for target in (output, args.csv):
@@ -251,6 +271,8 @@ def _compare(args) -> int:
     from .common import DEFAULT_COMPARISON, integrator_names
     from .compare import CompareGrid, grid_layout
 
+    if _is_batch(args):
+        return run_batch(args, {"output": lambda v: args.output or Path(f"{v.scene.stem}_compare.mp4")})
     names = integrator_names(args.integrators, DEFAULT_COMPARISON)
     columns, rows, tile = grid_layout(len(names), args.size)
     frames = max(1, round(args.duration * args.fps))
@@ -281,3 +303,73 @@ def _compare(args) -> int:
         for name, time in grid.diverged:
             print(f"  {name} diverged at t = {time:.4g} s (frozen in its tile)")
     return EXIT_OK
+
+
+# --------------------------------------------------------------------------- batch runs
+
+
+def _is_batch(args) -> bool:
+    scenes = list(getattr(args, "scenes", [])) + list(getattr(args, "more_scenes", []))
+    return bool(args.sweep) or len(scenes) > 1
+
+
+def run_batch(args, outputs: dict) -> int:
+    """Run ``args``' command once per variant (scenes x sweeps), in parallel; print what each gave.
+
+    Args:
+        outputs: attribute of ``args`` → a function of the variant giving the base path of that
+            output (None: not written); several variants put their label into the name.
+    """
+    from ..cli import EXIT_OK, _limits, default_scene
+    from ..scene import SceneError, SceneIssue
+    from ..viewer.video import check_output
+    from .sweep import output_for, run_variants, variants
+
+    if args.jobs is not None and args.jobs < 1:
+        raise SceneError([SceneIssue("", f"--jobs {args.jobs}: expected a whole number of worker processes >= 1")])
+    if args.dt is not None and any(text.partition("=")[0].strip() == "dt" for text in args.sweep):
+        raise SceneError([SceneIssue("dt", "--dt and --sweep dt=...: give the steps in the sweep only")])
+    scenes = [p for p in (list(getattr(args, "scenes", [])) or [getattr(args, "scene", None)]) if p is not None]
+    scenes += list(getattr(args, "more_scenes", []))
+    scenes = scenes or [default_scene()]
+    for path in scenes:
+        if not Path(path).is_file():
+            raise SceneError([SceneIssue("", f"{path}: no such scene file")])
+    args.scene = scenes[0]
+    found = variants(scenes, list(args.overrides), args.sweep, precision=args.precision, limits=_limits(args))
+    targets = []
+    for v in found:
+        paths = {}
+        for attribute, base in outputs.items():
+            path = base(v)
+            if path is not None:
+                paths[attribute] = check_output(output_for(Path(path), v, len(found)))
+        targets.append(paths)
+    failed = []
+    for (v, result), paths in zip(run_variants(args, found, targets, args.jobs, args.ray,
+                                               quiet=getattr(args, "quiet", False)), targets):
+        print(f"== {v.describe()}")
+        for attribute, path in paths.items():  # before the run's "wrote ..." is shown
+            if attribute in result.files:
+                path.write_bytes(result.files[attribute])
+        if result.stdout.strip():
+            print(result.stdout.rstrip())
+        if result.stderr.strip():  # notes and errors, each naming its variant's scene
+            print(result.stderr.rstrip(), file=sys.stderr)
+        if result.code != EXIT_OK:
+            failed.append((v, result))
+            print(f"failed (exit {result.code}): {v.describe()}")
+    print(f"{len(found)} runs: {len(found) - len(failed)} succeeded, {len(failed)} failed")
+    for v, result in failed:
+        print(f"  failed: {v.describe()} (exit {result.code})", file=sys.stderr)
+    return failed[0][1].code if failed else EXIT_OK
+
+
+def render_batch(args) -> int:
+    """``render`` of several scenes or a sweep: one video per variant."""
+    from ..scene import SceneError, SceneIssue
+
+    if args.frames is not None:
+        raise SceneError([SceneIssue("", "--frames DIR writes one render's frames: not with several scenes or "
+                                         "--sweep (each run writes its own video)")])
+    return run_batch(args, {"output": lambda v: args.output or Path(f"{v.scene.stem}.mp4")})
