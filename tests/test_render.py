@@ -412,3 +412,24 @@ def test_full_disk_is_a_clear_output_error(scene, tmp_path, mode):
         assert all(p.stat().st_size > 0 and p.name.startswith("frame_") for p in files)
     finally:
         subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_panel_text_is_wrapped_never_cut_and_the_status_block_keeps_its_rows():
+    from sandbox.viewer.window import (STATUS_ROWS, controls_lines, message_columns, panel_columns,
+                                       status_lines, wrap)
+
+    advice = ("the simulation diverged at t = 0.5333 s (energy grew 10000-fold) with integrator "
+              "'explicit_euler' and dt = 0.004 s; try a smaller dt (e.g. 0.001) or a stable integrator "
+              "such as 'symplectic_euler' or 'verlet'")
+    for width in (640, 900, 1280, 1920):
+        columns = panel_columns(width)
+        assert columns * 7 <= 0.3 * width - 16           # the font's 7 px a character fit the panel
+        lines = controls_lines(columns)
+        assert max(map(len, lines)) <= columns
+        assert " ".join(" ".join(lines).split()).count("pause / resume") == 1   # nothing dropped
+        for paused, behind in [(False, ""), (True, ""), (False, "behind: 0.52x real time")]:
+            rows = status_lines(columns, paused, behind)
+            assert len(rows) == STATUS_ROWS                  # the rows below never move
+            assert [text for text, _ in rows] == ["paused" if paused else "", behind]
+        lines = wrap(advice, message_columns(width))     # the message box
+        assert max(map(len, lines)) <= message_columns(width) and " ".join(lines).split() == advice.split()

@@ -56,7 +56,7 @@ def _free_display() -> int:
 @pytest.fixture(scope="module")
 def display():
     n = _free_display()
-    xvfb = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+    xvfb = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     for _ in range(100):
         if Path(f"/tmp/.X11-unix/X{n}").exists():
@@ -70,14 +70,14 @@ def display():
 class Viewer:
     """A running ``cloth-sandbox view`` and the means to poke it."""
 
-    def __init__(self, display, tmp_path):
+    def __init__(self, display, tmp_path, size=(WIDTH, HEIGHT), scene_text=SCENE):
         self.display = display
         self.env = {**os.environ, "DISPLAY": display, "XDG_RUNTIME_DIR": os.environ.get("XDG_RUNTIME_DIR", "/tmp")}
         scene = tmp_path / "viewer.yaml"
-        scene.write_text(SCENE)
+        scene.write_text(scene_text)
         self.dump = tmp_path / "state.json"
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sandbox", "view", str(scene), "--size", f"{WIDTH}x{HEIGHT}",
+            [sys.executable, "-m", "sandbox", "view", str(scene), "--size", f"{size[0]}x{size[1]}",
              "--fps", "30", "--state-dump", str(self.dump)],
             env=self.env, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # imgui.ini goes there
         self.seq = 0
@@ -205,3 +205,152 @@ def test_pause_step_reset_integrator_and_drag(viewer):
     out, err = viewer.proc.communicate(timeout=30)
     assert viewer.proc.returncode == 0
     assert "compiling kernels…" in err.decode() and b"compiling" not in out  # on stderr
+
+
+# a taller window shows every widget of the panel without scrolling
+TALL = (900, 1000)
+PANEL_LEFT = (1 - PANEL_WIDTH) * TALL[0] + 8      # the panel's content starts 8 px in
+WINDY = SCENE + ("wind: {speed: 1.0, enabled: false}\nconstraints: [{type: distance, max_stretch: 0.1}]\n"
+                 "relaxation: {iterations: 7}\n")
+
+
+def test_every_key_and_button_does_something(display, tmp_path):
+    """Every key in CONTROLS and every button and checkbox of the panel, each checked for its effect."""
+    from sandbox.viewer.window import CONTROLS, RENDER_KEYS
+
+    v = Viewer(display, tmp_path, size=TALL, scene_text=WINDY)
+    try:
+        start = v.wait_running()
+        layout = start["layout"]
+        home = start["camera"]
+
+        def click(label, dx=10):
+            # ImGui sees a press where the mouse was at the last frame: move, let a frame pass, press
+            v.xdotool("mousemove", round(PANEL_LEFT + dx), round(layout[label]))
+            v.state()
+            v.xdotool("click", "1")
+
+        def key(name):
+            v.xdotool("key", name)
+
+        def hold(*names, seconds=0.4):
+            v.xdotool("keydown", *names)
+            time.sleep(seconds)
+            v.xdotool("keyup", *reversed(names))
+
+        # the rows never move: the layout is the same paused, running, with a message or without
+        key("space")
+        paused = v.wait_for(lambda s: s["paused"])
+        same = dict(paused["layout"])
+        same["pause (space)"] = same.pop("resume (space)")   # the button says what it will do
+        assert same == layout
+        layout = {**layout, **paused["layout"]}
+        click("resume (space)")
+        v.wait_for(lambda s: not s["paused"])
+        click("pause (space)")
+        still = v.wait_for(lambda s: s["paused"])
+        frame = still["substeps"] * still["dt"]
+        key("n")
+        stepped = v.wait_for(lambda s: s["time"] > still["time"])
+        assert stepped["time"] == pytest.approx(still["time"] + frame, rel=1e-9)
+        click("single step (n)")
+        stepped = v.wait_for(lambda s: s["time"] > stepped["time"] + 0.5 * frame)
+
+        # dragging while paused moves the particle now, its neighbours stay, and resuming makes no jump
+        index = NX * (NY - 1) + NX // 2
+        camera = OrbitCamera(np.array(stepped["camera"]["target"]), 3.0, shift=-PANEL_WIDTH)
+        px, py = camera.project(stepped["positions"][index], *TALL)
+        v.xdotool("mousemove", round(px), round(py))
+        v.wait_for(lambda s: s["hover"] == index)
+        v.xdotool("mousedown", "1")
+        v.wait_for(lambda s: s["grabbed"] == index)
+        for k in range(1, 9):
+            v.xdotool("mousemove", round(px + 8 * k), round(py + 6 * k))
+            time.sleep(0.03)
+        moved = v.wait_for(lambda s: np.linalg.norm(np.subtract(s["positions"][index],
+                                                                stepped["positions"][index])) > 0.15)
+        assert moved["time"] == stepped["time"]                      # still paused
+        neighbours = [index - NX, index - 1, index + 1]
+        np.testing.assert_allclose(np.array(moved["positions"])[neighbours],
+                                   np.array(stepped["positions"])[neighbours], atol=1e-6)
+        key("space")
+        resumed = v.wait_for(lambda s: not s["paused"] and s["time"] > moved["time"])
+        assert np.linalg.norm(np.subtract(resumed["positions"][index], moved["positions"][index])) < 0.05
+        v.xdotool("mouseup", "1")
+        v.wait_for(lambda s: s["grabbed"] is None)
+
+        # p pins the particle under the mouse (paused, so the cloth stays under it)
+        key("space")
+        here = v.wait_for(lambda s: s["paused"])
+        v.xdotool("mousemove", *map(round, camera.project(here["positions"][NX + 1], *TALL)))
+        under = v.wait_for(lambda s: s["hover"] is not None)
+        key("p")
+        v.wait_for(lambda s: under["hover"] in s["pinned"])
+        key("space")
+
+        # i and its button switch the integrator
+        names = [start["integrator"]]
+        key("i")
+        names.append(v.wait_for(lambda s: s["integrator"] != names[-1])["integrator"])
+        click("next integrator (i)")
+        names.append(v.wait_for(lambda s: s["integrator"] != names[-1])["integrator"])
+
+        # sliders moved, then "scene dt" gives back the exact dt and r every slider; the camera stays
+        dt0 = start["dt"]
+        click("dt [ms] slider", dx=150)
+        changed = v.wait_for(lambda s: abs(s["dt"] - dt0) > 0.05 * dt0)
+        click("scene dt")
+        v.wait_for(lambda s: s["dt"] == dt0)
+        click("dt [ms] slider", dx=150)
+        click("stiffness x slider", dx=150)
+        click("relaxation iterations slider", dx=150)
+        changed = v.wait_for(lambda s: s["sliders"]["ks"] != 1.0 and s["sliders"]["iterations"] != 7
+                             and s["dt"] != dt0)
+        hold("w")
+        zoomed = v.wait_for(lambda s: s["camera"]["eye"] != home["eye"])
+        key("r")
+        reset = v.wait_for(lambda s: s["time"] < changed["time"] and s["sliders"]["ks"] == 1.0)
+        assert reset["dt"] == dt0 and reset["sliders"]["iterations"] == 7 and reset["integrator"] == names[-1]
+        assert reset["camera"] == zoomed["camera"]                   # r keeps the camera...
+        key("c")
+        v.wait_for(lambda s: s["camera"] == home)                    # ...c puts it back
+        later = v.wait_for(lambda s: s["time"] > 0.3)
+        click("reset (r)")
+        v.wait_for(lambda s: s["time"] < later["time"])
+
+        # the camera keys: orbit, pan, zoom out
+        for keys, what in [(("Left",), "eye"), (("Up",), "eye"), (("shift", "Right"), "target"), (("s",), "eye")]:
+            before = v.state()["camera"][what]
+            hold(*keys)
+            v.wait_for(lambda s, before=before, what=what: s["camera"][what] != before)
+
+        # g and the wind checkbox; the render-mode keys and their checkboxes, checker and pins
+        key("g")
+        v.wait_for(lambda s: s["wind"]["enabled"])
+        click("wind (g)")
+        v.wait_for(lambda s: not s["wind"]["enabled"])
+        for k, option, label in RENDER_KEYS:
+            was = v.state()["options"][option]
+            key(k)
+            v.wait_for(lambda s, option=option, was=was: s["options"][option] != was)
+            click(f"{label} ({k})")
+            v.wait_for(lambda s, option=option, was=was: s["options"][option] == was)
+        for label in ("checker", "pins"):
+            was = v.state()["options"][label]
+            click(label)
+            v.wait_for(lambda s, label=label, was=was: s["options"][label] != was)
+
+        # h hides the panel (and the view re-centres), h shows it
+        key("h")
+        v.wait_for(lambda s: not s["panel"])
+        key("h")
+        v.wait_for(lambda s: s["panel"])
+
+        tested = {"left drag", "right drag", "w / s", "space", "n", "r", "i", "p", "g", "c", "h", "esc",
+                  " ".join(k for k, _, _ in RENDER_KEYS)}
+        assert {k for k, _ in CONTROLS} <= tested, "a control is advertised but not tested"
+        key("Escape")
+        v.proc.communicate(timeout=30)
+        assert v.proc.returncode == 0
+    finally:
+        v.close()

@@ -299,7 +299,9 @@ class SceneRenderer:
         if self.n_grid:
             scene.lines(self.grid, width=1.0, color=GRID_COLOUR, vertex_count=self.n_grid)
         if self.n_triangles and options.wireframe:
-            scene.mesh(self.pos, indices=self.triangle_indices, color=(0.08, 0.08, 0.08), show_wireframe=True)
+            # normals given: without them GGUI computes some, and its kernel cannot take numpy indices
+            scene.mesh(self.pos, indices=self.triangles, normals=self.normal, color=(0.08, 0.08, 0.08),
+                       show_wireframe=True)
         if self.n_springs:
             if options.springs:
                 scene.lines(self.pos, width=1.0, indices=self.spring_indices, color=SPRING_COLOUR)

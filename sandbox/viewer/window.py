@@ -26,8 +26,11 @@ PANEL_WIDTH = 0.30  # fraction of the window on the right that belongs to the pa
 CHAR_PX = 7
 #: the panel's window padding on both sides and its scroll bar [px]
 PANEL_MARGIN_PX = 30
-#: rows kept for status lines (paused, can't keep up, a message): the rows below never move
-STATUS_ROWS = 7
+#: rows kept for the facts at the top and for the status lines (paused, can't keep up): the rows
+#: below them never move (a message, such as a divergence's advice, has a box of its own)
+INFO_ROWS, STATUS_ROWS = 6, 2
+#: the message box: left, width (fractions of the window) and how far above the bottom [px]
+MESSAGE_LEFT, MESSAGE_WIDTH, MESSAGE_BOTTOM_PX = 0.01, 0.66, 8
 #: camera speeds while a key is held: orbit [rad/s], pan [view heights/s], zoom [e-folds/s]
 ORBIT_SPEED, PAN_SPEED, ZOOM_SPEED = 1.5, 0.45, 1.5
 
@@ -73,11 +76,61 @@ def controls_lines(columns: int) -> list[str]:
     return lines
 
 
-def status_lines(columns: int, paused: bool, behind: str, message: str) -> list[tuple[str, tuple]]:
-    """The panel's status block: at least :data:`STATUS_ROWS` rows whatever is shown, so no row moves."""
-    rows = [("paused" if paused else "", (1.0, 0.85, 0.3)), (behind, (1.0, 0.5, 0.2))]
-    rows += [(line, (1.0, 0.35, 0.35)) for line in wrap(message, columns)] if message else []
-    return rows + [("", (1.0, 1.0, 1.0))] * (STATUS_ROWS - len(rows))
+class PanelRows:
+    """The panel's widgets, one a row, each remembering where it is (for tests that click them).
+
+    The positions follow Dear ImGui's default style: a 19 px title bar, 8 px window padding,
+    13 px text with 4 px between rows, and widgets 6 px taller than text (frame padding).
+    """
+
+    TOP_PX, TEXT_PX, WIDGET_PX = 19 + 8, 13 + 4, 13 + 6 + 4
+
+    def __init__(self, gui):
+        self.gui = gui
+        self.y = self.TOP_PX
+        #: widget label -> the row's vertical centre [px from the window's top]
+        self.layout: dict[str, float] = {}
+
+    def _row(self, label: str, height: int) -> None:
+        self.layout.setdefault(label, self.y + (height - 4) / 2)
+        self.y += height
+
+    def text(self, text: str, color=None) -> None:
+        self.y += self.TEXT_PX  # text is not clicked: only widgets are in the layout
+        self.gui.text(text, color=color) if color is not None else self.gui.text(text)
+
+    def button(self, label: str) -> bool:
+        self._row(label, self.WIDGET_PX)
+        return self.gui.button(label)
+
+    def checkbox(self, label: str, value: bool) -> bool:
+        self._row(label, self.WIDGET_PX)
+        return self.gui.checkbox(label, value)
+
+    def slider(self, label: str, value, lo, hi, columns: int):
+        # the label on its own row: right of a slider, ImGui cuts it at the panel's edge
+        for line in wrap(label, columns):
+            self.text(line)
+        self._row(label + " slider", self.WIDGET_PX)
+        widget = self.gui.slider_int if isinstance(value, int) else self.gui.slider_float
+        return widget(f"##{label}", value, lo, hi)
+
+
+def fixed_rows(lines: list[str], rows: int, columns: int) -> list[str]:
+    """``lines`` wrapped to ``columns``, padded with empty rows to at least ``rows``."""
+    out = [part for line in lines for part in wrap(line, columns)]
+    return out + [""] * (rows - len(out))
+
+
+def status_lines(columns: int, paused: bool, behind: str) -> list[tuple[str, tuple]]:
+    """The panel's status block: :data:`STATUS_ROWS` rows whatever is shown, so no row moves."""
+    return [(wrap(text, columns)[0], colour) for text, colour in
+            [("paused" if paused else "", (1.0, 0.85, 0.3)), (behind, (1.0, 0.5, 0.2))]]
+
+
+def message_columns(window_width: int) -> int:
+    """Characters that fit on a row of the message box."""
+    return max(16, int((MESSAGE_WIDTH * window_width - PANEL_MARGIN_PX) // CHAR_PX))
 
 
 class DisplayError(BackendError):
@@ -374,19 +427,21 @@ class ViewerWindow:
             has_residual = getattr(sim, "solver", None) and hasattr(type(sim), "constraint_residual")
             self._stats["residual"] = sim.constraint_residual if has_residual else None
         columns = panel_columns(self.window.get_window_shape()[0])
-        with gui.sub_window("cloth-sandbox", 1.0 - PANEL_WIDTH, 0.0, PANEL_WIDTH, 1.0) as w:
+        with gui.sub_window("cloth-sandbox", 1.0 - PANEL_WIDTH, 0.0, PANEL_WIDTH, 1.0) as panel:
+            w = PanelRows(panel)
             clock = self._frame_clock
             fps = (len(clock) - 1) / (clock[-1] - clock[0]) if len(clock) > 2 and clock[-1] > clock[0] else 0.0
             energy, residual = self._stats["energy"], self._stats["residual"]
-            for line in [f"{sim.scene.name or 'scene'}   t = {sim.time:.3f} s   {fps:.0f} fps",
-                         f"{runner.substeps} substeps/frame   dt = {sim.dt * 1e3:.4g} ms",
-                         f"integrator: {sim.integrator_name}",
-                         f"energy: {energy:.5g} J" if energy is not None else "energy: -",
-                         f"constraint residual: {residual:.3g} m" if residual is not None else ""]:
-                w.text(wrap(line, columns)[0])  # short facts: one row each, whatever their values
-            behind = (f"can't keep up: {runner.realtime_ratio:.2f}x real time"
+            facts = [sim.scene.name or "scene", f"t = {sim.time:.3f} s   {fps:.0f} fps",
+                     f"dt = {sim.dt * 1e3:.4g} ms, {runner.substeps} substeps/frame",
+                     f"integrator: {sim.integrator_name}",
+                     f"energy: {energy:.5g} J" if energy is not None else "energy: -",
+                     f"constraint residual: {residual:.3g} m" if residual is not None else ""]
+            for line in fixed_rows(facts, INFO_ROWS, columns):
+                w.text(line)
+            behind = (f"behind: {runner.realtime_ratio:.2f}x real time"
                       if runner.behind and not runner.paused else "")
-            for text, colour in status_lines(columns, runner.paused, behind, self._message):
+            for text, colour in status_lines(columns, runner.paused, behind):
                 w.text(text, color=colour)
             if w.button("resume (space)" if runner.paused else "pause (space)"):
                 runner.toggle_pause()
@@ -398,20 +453,20 @@ class ViewerWindow:
                 self._next_integrator(runner)
             if w.button("scene dt"):
                 sim.dt = self.initial["dt"]
-            dt_ms = w.slider_float("dt [ms]", sim.dt * 1e3, self.dt_range[0] * 1e3, self.dt_range[1] * 1e3)
+            dt_ms = w.slider("dt [ms]", sim.dt * 1e3, self.dt_range[0] * 1e3, self.dt_range[1] * 1e3, columns)
             if abs(dt_ms * 1e-3 - sim.dt) > 1e-6 * sim.dt:  # the slider's float32 must not nudge dt
                 runner.set_dt(dt_ms * 1e-3)
-            ks = w.slider_float("stiffness x", interaction.ks_scale, 0.05, 3.0)
-            kd = w.slider_float("damping x", interaction.kd_scale, 0.0, 5.0)
+            ks = w.slider("stiffness x", interaction.ks_scale, 0.05, 3.0, columns)
+            kd = w.slider("damping x", interaction.kd_scale, 0.0, 5.0, columns)
             if ks != interaction.ks_scale or kd != interaction.kd_scale:
                 interaction.scale_springs(ks, kd)
-            sim.system.drag = w.slider_float("drag [N s/m]", sim.system.drag, 0.0, 1.0)
+            sim.system.drag = w.slider("drag [N s/m]", sim.system.drag, 0.0, 1.0, columns)
             wind = sim.wind
             wind.enabled = w.checkbox("wind (g)", wind.enabled)
-            wind.speed = w.slider_float("wind [m/s]", wind.speed, 0.0, self.wind_speed_max)
+            wind.speed = w.slider("wind [m/s]", wind.speed, 0.0, self.wind_speed_max, columns)
             solver = getattr(sim, "solver", None)
             if solver and hasattr(solver, "iterations"):
-                solver.iterations = w.slider_int("relaxation iterations", solver.iterations, 1, 100)
+                solver.iterations = w.slider("relaxation iterations", solver.iterations, 1, 100, columns)
             opts = self.options
             for key, option, label in RENDER_KEYS[:1]:
                 setattr(opts, option, w.checkbox(f"{label} ({key})", getattr(opts, option)))
@@ -421,6 +476,19 @@ class ViewerWindow:
             opts.pins = w.checkbox("pins", opts.pins)
             for line in controls_lines(columns):
                 w.text(line)
+            self.layout = w.layout
+        if self._message:
+            self._message_box(gui)
+
+    def _message_box(self, gui) -> None:
+        # below the view, beside the panel, as tall as the wrapped message needs
+        width, height = self.window.get_window_shape()
+        lines = wrap(self._message, message_columns(width))
+        box = (PanelRows.TOP_PX + 8 + PanelRows.TEXT_PX * len(lines)) / height
+        top = 1.0 - box - MESSAGE_BOTTOM_PX / height
+        with gui.sub_window("message", MESSAGE_LEFT, top, MESSAGE_WIDTH, box) as w:
+            for line in lines:
+                w.text(line, color=(1.0, 0.45, 0.45))
 
     # -- state for tests --------------------------------------------------------------
 
@@ -456,6 +524,7 @@ class ViewerWindow:
             "message": self._message,
             "window": list(self.window.get_window_shape()),
             "panel": self.show_panel,
+            "layout": getattr(self, "layout", {}),
             "options": dict(vars(self.options)),
             "sliders": {"ks": interaction.ks_scale, "kd": interaction.kd_scale, "drag": sim.system.drag,
                         "iterations": getattr(getattr(sim, "solver", None), "iterations", None)},
