@@ -1,4 +1,5 @@
-"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``compare``, ``export``, and
+"""The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``compare``, ``residual``,
+``export``, and
 the batch runs (several scenes, ``--sweep``, ``--jobs``, ``--ray``) of those and of ``render``.
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
@@ -110,6 +111,28 @@ def add_commands(sub, overrides, positive) -> None:
     compare.add_argument("--follow-symlinks", action="store_true",
                          help="write to the target of an output that is a symbolic link")
     compare.set_defaults(func=_compare)
+
+    residual = sub.add_parser(
+        "residual", parents=[overrides], help="relaxation residual: Gauss-Seidel vs Jacobi",
+        description="Plot the constraint residual (the largest violation) against the relaxation passes of "
+                    "one step, from the scene's state at --at, and over time for the scene's pass count; "
+                    "Gauss-Seidel and Jacobi side by side. Needs matplotlib for the plot: "
+                    "pip install 'cloth-sandbox[plots]'.")
+    residual.add_argument("scene", nargs="?", type=Path, help="scene file (YAML); default: the built-in cape")
+    residual.add_argument("-o", "--output", type=Path, metavar="OUT.png",
+                          help="the plot (default: residual.png, or none when only --csv is given)")
+    residual.add_argument("--csv", type=Path, metavar="FILE.csv", help="the numbers: method, kind, x, residual")
+    residual.add_argument("--at", type=positive(float), default=1.0, metavar="T",
+                          help="the state of the passes curve: the scene after T seconds (1)")
+    residual.add_argument("--max-iterations", type=positive(int), default=40, metavar="K",
+                          help="passes of the passes curve: 0..K (40)")
+    residual.add_argument("--duration", type=positive(float), default=3.0, metavar="S",
+                          help="simulated seconds of the curve over time (3)")
+    residual.add_argument("--integrator", metavar="NAME", help="integrator id instead of the scene's")
+    residual.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
+    residual.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
+    residual.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
+    residual.set_defaults(func=_residual)
 
     export = sub.add_parser(
         "export", parents=[overrides], help="write the simulated mesh per frame (OBJ, USD)",
@@ -373,3 +396,42 @@ def render_batch(args) -> int:
         raise SceneError([SceneIssue("", "--frames DIR writes one render's frames: not with several scenes or "
                                          "--sweep (each run writes its own video)")])
     return run_batch(args, {"output": lambda v: args.output or Path(f"{v.scene.stem}.mp4")})
+
+
+def _residual(args) -> int:
+    from ..cli import EXIT_OK, _load
+    from ..scene import SceneError, SceneIssue
+    from ..simulation import Simulation
+    from ..viewer.video import check_output
+    from .common import require
+    from .residual import METHODS, plot, study, write_csv
+
+    output = args.output if args.output is not None or args.csv is not None else Path("residual.png")
+    if output is not None:
+        require("matplotlib", "plots", "the residual plot")
+    for target in (output, args.csv):
+        if target is not None:
+            check_output(target)
+    base = list(args.overrides)
+    studies = []
+    for method in METHODS:
+        args.overrides = base + [f"relaxation.method={method}"]
+        scene = _load(args)
+        sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=args.integrator)
+        if not sim.solver:
+            raise SceneError([SceneIssue("constraints", "the scene has no position constraints to relax (add "
+                                                        "a distance constraint or an obstacle)")])
+        studies.append(study(sim, args.at, args.max_iterations, args.duration))
+    args.overrides = base
+    for s in studies:
+        k = s.iterations
+        print(f"{scene.name}: {s.method:<12} residual after 1 / {k} / {args.max_iterations} passes: "
+              f"{s.by_iterations[min(1, len(s.by_iterations) - 1)]:.3g} / {s.by_iterations[min(k, args.max_iterations)]:.3g} / "
+              f"{s.by_iterations[-1]:.3g} m; over time with {k}: max {max(s.over_time):.3g} m")
+    if output is not None:
+        plot(output, studies, f"{scene.name}: constraint residual, dt = {scene.dt:g} s")
+        print(f"wrote {output}")
+    if args.csv is not None:
+        write_csv(args.csv, studies)
+        print(f"wrote {args.csv}")
+    return EXIT_OK
