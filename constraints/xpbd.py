@@ -45,7 +45,15 @@ Compliance = Annotated[float, Strict(), Field(ge=0)]
 
 
 class XPBDParams(PairSelection):
-    """Scene keys of ``{type: xpbd}``."""
+    """Scene keys of ``{type: xpbd}``.
+
+    A pair of compliance ``alpha`` settles where a spring of stiffness ``1 / alpha`` would,
+    at any dt, once the iterations converge: quickly where ``alpha / dt^2`` is large against
+    the particles' inverse masses (soft), slowly near the rigid end, which behaves as the
+    ``distance`` projection (more iterations or substeps make it stiffer). The springs' own
+    forces still act (``ks`` adds to ``1 / alpha``; give the family a small ``ks``), and so do
+    their dampers. See ``scenes/xpbd_cloth.yaml`` and ``benchmarks/small_steps.py``.
+    """
 
     compliance: Union[Compliance, dict[Literal["structural", "shear", "bending", "explicit"], Compliance]] = Field(
         description="compliance [m/N], the inverse stiffness (0: rigid): one number for every constrained "

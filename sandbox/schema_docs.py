@@ -9,6 +9,7 @@ Units are written in the fields' descriptions in brackets (``time step [s]``);
 the reference lifts them into a column of their own.
 """
 
+import inspect
 import re
 
 __all__ = ["scene_schema", "scene_reference", "SCHEMA_DIALECT"]
@@ -170,26 +171,51 @@ def scene_reference() -> str:
         "",
     ]
     for name, model in _models_in_order(schema):
-        title = "Scene (the top level)" if name == "Scene" else name
-        lines += [f"## {title}", ""]
-        if model.get("description"):
-            lines += [_doc_text(model["description"]), ""]
-        extra = model.get("additionalProperties")
-        if extra is True:
-            lines += ["Keys other than these are passed to the plugin as parameters.", ""]
-        lines += ["| key | type | unit | default | range | description |",
-                  "|---|---|---|---|---|---|"]
-        required = set(model.get("required", []))
-        for key, prop in model.get("properties", {}).items():
-            description = prop.get("description", "")
-            if not description and "const" in prop:
-                description = "selects this kind"
-            unit = " or ".join(dict.fromkeys(_UNIT.findall(description))) or "–"
-            lines.append("| " + " | ".join(_cell(c) for c in (
-                f"`{key}`", _type(prop), unit, _default(prop, key in required), _range(prop) or "–",
-                _doc_text(description))) + " |")
-        lines.append("")
-    return "\n".join(lines + _limits_section())
+        lines += _section("Scene (the top level)" if name == "Scene" else name, model)
+    return "\n".join(lines + _constraint_sections() + _limits_section())
+
+
+def _section(title: str, model: dict) -> list[str]:
+    """A model's heading, description and key table."""
+    lines = [f"## {title}", ""]
+    if model.get("description"):
+        lines += [_doc_text(model["description"]), ""]
+    extra = model.get("additionalProperties")
+    if extra is True:
+        lines += ["Keys other than these are passed to the plugin as parameters.", ""]
+    lines += ["| key | type | unit | default | range | description |",
+              "|---|---|---|---|---|---|"]
+    required = set(model.get("required", []))
+    for key, prop in model.get("properties", {}).items():
+        description = prop.get("description", "")
+        if not description and "const" in prop:
+            description = "selects this kind"
+        unit = " or ".join(dict.fromkeys(_UNIT.findall(description))) or "–"
+        lines.append("| " + " | ".join(_cell(c) for c in (
+            f"`{key}`", _type(prop), unit, _default(prop, key in required), _range(prop) or "–",
+            _doc_text(description))) + " |")
+    return lines + [""]
+
+
+def _constraint_sections() -> list[str]:
+    """The keys of each built-in constraint that declares a ``params_model`` (resolved through the registry)."""
+    from .registry import CONSTRAINTS
+
+    lines = []
+    for name in CONSTRAINTS.names():
+        if CONSTRAINTS.origin(name) != "built-in":
+            continue
+        cls = CONSTRAINTS.get(name)
+        if cls.params_model is None:
+            continue
+        model = cls.params_model.model_json_schema()
+        # the class's first line, then the parameters' docstring past its own first line
+        more = inspect.cleandoc(cls.params_model.__doc__ or "").partition("\n")[2].strip()
+        model["description"] = "\n\n".join(p for p in (
+            f"`{{type: {name}, ...}}` in `constraints`: {cls.describe().rstrip('.')}; relaxation "
+            f"{' or '.join(cls.methods)}.", more) if p)
+        lines += _section(f"Constraint `{name}`", model)
+    return lines
 
 
 def _limits_section() -> list[str]:

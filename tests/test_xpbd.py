@@ -161,3 +161,13 @@ def test_energy_command_takes_substeps_and_iterations(tmp_path, monkeypatch):
     assert seen == [(pytest.approx(DT / 4), 3)]
     dts = [float(row["dt_s"]) for row in csv.DictReader(table.open())]
     assert len(dts) > 1 and dts == pytest.approx([DT / 4] * len(dts))
+
+
+def test_scene_reference_lists_the_xpbd_keys():
+    from sandbox.schema_docs import scene_reference
+
+    text = scene_reference()
+    section = text[text.index("## Constraint `xpbd`"):]
+    assert "relaxation gauss_seidel." in section.splitlines()[2]
+    assert "| `compliance` | number or mapping | m/N | required | >= 0 |" in section
+    assert "| `max_stretch` |" in text[text.index("## Constraint `distance`"):text.index("## Constraint `xpbd`")]
