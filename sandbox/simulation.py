@@ -90,7 +90,7 @@ class Simulation:
             self.wind = Wind(self.scene.wind)
             self.system.force_terms.append(self.wind)
             if integrator is None:
-                self._install(self.scene.integrator_name, self.scene.integrator_params, from_scene=True)
+                self._install(self.scene.integrator.name, self.scene.integrator.params, from_scene=True)
             else:
                 self._install(integrator, {})
         self.dt = self.scene.dt

@@ -23,7 +23,7 @@ def test_scene_defaults():
     scene = sandbox.load_scene({"dt": 0.01, "bodies": [{"type": "particles", "particles": [{"position": [1, 2, 3]}]}]})
     assert scene.gravity == (0.0, -9.81, 0.0)
     assert scene.drag == 0.0
-    assert scene.integrator_name == "symplectic_euler"
+    assert scene.integrator.name == "symplectic_euler"
     p = scene.bodies[0].particles[0]
     assert (p.velocity, p.mass, p.pinned) == ((0.0, 0.0, 0.0), 1.0, False)
 
@@ -33,7 +33,7 @@ def test_scene_from_yaml_file_reads_1e_minus_3_as_a_number(tmp_path):
     path.write_text("dt: 1e-3\nintegrator: {name: rk4}\nbodies:\n  - {type: cloth, resolution: [4, 4]}\n")
     scene = sandbox.load_scene(path)
     assert scene.dt == 1e-3
-    assert scene.integrator_name == "rk4"
+    assert scene.integrator.name == "rk4"
     assert scene.name == "s"
 
 

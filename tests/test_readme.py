@@ -31,7 +31,7 @@ def test_the_integrator_plugin_example_works(tmp_path):
     (tmp_path / "ralston.py").write_text(example)
     scene = tmp_path / "scene.yaml"
     scene.write_text(MINIMAL + "integrator: ./ralston.py\n")
-    assert sandbox.load_scene(scene).integrator_name == str(tmp_path / "ralston.py")  # next to the scene
+    assert sandbox.load_scene(scene).integrator.name == str(tmp_path / "ralston.py")  # next to the scene
     assert sandbox.integrator_class(str(tmp_path / "ralston.py")).tableau.b == (0.25, 0.75)
     assert measure_order("ralston") == pytest.approx(2.0, abs=0.2)
 

@@ -242,8 +242,8 @@ def test_a_scene_loaded_from_python_resolves_the_file_the_same_way(tmp_path, mon
     scene_file.write_text(CLOTH + "integrator: {name: ./ralston.py:Ralston}\n")
     monkeypatch.chdir(ROOT)
     scene = sandbox.load_scene(scene_file)
-    assert scene.integrator_name == f"{tmp_path / 'ralston.py'}:Ralston"
-    assert sandbox.integrator_class(scene.integrator_name).__name__ == "Ralston"
+    assert scene.integrator.name == f"{tmp_path / 'ralston.py'}:Ralston"
+    assert sandbox.integrator_class(scene.integrator.name).__name__ == "Ralston"
 
 
 def test_dict_scenes_report_key_paths_without_positions():

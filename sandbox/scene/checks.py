@@ -15,9 +15,11 @@ from .errors import _error_message, _yaml_text
 from .models import Body, ConstraintSpec, IntegratorChoice, IntegratorSpec, ParticlesBody, PinGroup, \
     RelaxationSpec, Scene
 
-def _semantic_issues(scene: Scene) -> list[tuple[tuple, str]]:
+def _semantic_issues(scene: Scene, data: dict) -> list[tuple[tuple, str]]:
     """Checks that need more than one key or a registry: indices in range, distinct ends, pins, plugins."""
-    return _checks(list(enumerate(scene.bodies)), scene.integrator, list(enumerate(scene.constraints)),
+    written = data.get("integrator", scene.integrator.name)   # for the key path of an error: id or mapping
+    integrator = scene.integrator.name if isinstance(written, str) else scene.integrator
+    return _checks(list(enumerate(scene.bodies)), integrator, list(enumerate(scene.constraints)),
                    list(scene.bodies), scene.relaxation.method)
 
 

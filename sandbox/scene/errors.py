@@ -94,8 +94,19 @@ def _unwrap(node_type, data):
     return node_type
 
 
-def _annotation_at(path, data):
-    """The schema type of the value at ``path`` in ``data`` (``None`` where it cannot be told)."""
+def _union_tags(node_type) -> list[str]:
+    """The ``type`` values that select the members of a discriminated union (``['sphere', 'plane', ...]``)."""
+    node_type = _strip_annotated(node_type)
+    if typing.get_origin(node_type) in (Union, types.UnionType):   # (an optional union nests one)
+        return [tag for member in typing.get_args(node_type) for tag in _union_tags(member)]
+    if isinstance(node_type, type) and issubclass(node_type, BaseModel) and "type" in node_type.model_fields:
+        return list(typing.get_args(node_type.model_fields["type"].annotation))
+    return []
+
+
+def _annotation_at(path, data, pick: bool = True):
+    """The schema type of the value at ``path`` in ``data`` (``None`` where it cannot be told); with
+    ``pick=False`` a union stays a union instead of the member ``data`` selects."""
     node_type: Any = Scene
     for part in path:
         node_type = _unwrap(node_type, data)
@@ -112,7 +123,7 @@ def _annotation_at(path, data):
         else:
             return None
         data = data[part] if isinstance(data, (dict, list)) and _has(data, part) else None
-    return _unwrap(node_type, data)
+    return _unwrap(node_type, data) if pick else node_type
 
 
 def _model_at(path, data) -> type[BaseModel] | None:
@@ -183,7 +194,6 @@ def _expected(error: dict) -> str:
         "model_attributes_type": "expected a mapping",
         "literal_error": f"expected one of {ctx.get('expected')}",
         "union_tag_invalid": f"unknown type '{ctx.get('tag')}'; expected one of {ctx.get('expected_tags')}",
-        "union_tag_not_found": "missing 'type'; expected one of 'particles', 'cloth'",
         "value_error": str(ctx.get("error", "")),
     }
     return messages.get(kind, error["msg"])
@@ -210,9 +220,8 @@ def _describe(error: dict, data, doc: YamlDocument | None) -> SceneIssue:
     kind, found = error["type"], error.get("input")
     known = None
     if kind == "union_tag_not_found":
-        names = [p for p in path if isinstance(p, str)]
-        tags = {"obstacles": "'sphere', 'plane', 'box', 'capsule'", "motion": "'orbit', 'oscillate', 'keyframes'"}
-        message = f"missing 'type'; expected one of {tags.get(names[-1] if names else '', repr('particles') + ', ' + repr('cloth'))}"
+        tags = ", ".join(repr(tag) for tag in _union_tags(_annotation_at(path, data, pick=False)))
+        message = f"missing 'type'; expected one of {tags}" if tags else "missing 'type'"
     else:
         if kind == "extra_forbidden":
             model = _model_at(path[:-1], data)

@@ -72,7 +72,7 @@ def load_scene(source: Scene | dict | str | Path, overrides=(), *, precision: st
         issues = [_describe(e, data, doc) for e in exc.errors()]
         problems = _partial_semantic_issues(data, exc.errors())
     else:
-        issues, problems = [], _semantic_issues(scene)
+        issues, problems = [], _semantic_issues(scene, data)
         if not problems:
             problems = _limit_issues(scene, data, precision, limits)
     issues += [SceneIssue(format_path(p), m, doc.file if doc else None,

@@ -374,7 +374,7 @@ class Scene(_Spec):
     gravity: Vec3 = Field((0.0, -9.81, 0.0), description="gravitational acceleration [m/s^2]")
     drag: NonNegativeFloat = Field(0.0, description="linear air drag, f = -drag v [N s/m]")
     integrator: IntegratorChoice = Field(
-        "symplectic_euler", description="integrator id ('rk4'), 'package.module:Class', './file.py' or "
+        "symplectic_euler", validate_default=True, description="integrator id ('rk4'), 'package.module:Class', './file.py' or "
                                         "'./file.py:Class' (relative to the scene file), or a mapping "
                                         "{name: ..., parameter: value} (see 'cloth-sandbox plugins')")
     bodies: list[Body] = Field(min_length=1, description="what to simulate: cloths and free particles")
@@ -395,10 +395,8 @@ class Scene(_Spec):
             raise ValueError("an integrator mapping needs a 'name'")
         return value
 
-    @property
-    def integrator_name(self) -> str:
-        return self.integrator if isinstance(self.integrator, str) else self.integrator.name
-
-    @property
-    def integrator_params(self) -> dict[str, Any]:
-        return {} if isinstance(self.integrator, str) else self.integrator.params
+    @field_validator("integrator", mode="after")
+    @classmethod
+    def _integrator_as_mapping(cls, value):
+        # one form after validation: an id alone is the mapping {name: id}
+        return IntegratorSpec(name=value) if isinstance(value, str) else value
