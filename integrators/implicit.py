@@ -1,8 +1,14 @@
-"""Implicit integrators: backward Euler, one Newton step solved by conjugate gradients.
+"""Implicit integrators: backward Euler and BDF2, one Newton step solved by conjugate gradients.
 
-The solve needs only the force's Jacobian times a vector
-(:meth:`~sandbox.ParticleSystem.force_differential`), never the matrix, and
-the method knows nothing else of the physics.
+Both solve ``(M - g D - g^2 K) dv = M u + h_f (f + K w)`` for the velocity change, with
+``K = df/dx`` (its definite part: compressed springs add no geometric stiffness) and ``D =
+df/dv`` at the start of the step and the method's coefficients ``g``, ``h_f`` and
+per-particle ``u`` [m/s], ``w`` [m]. The solve needs only the force's Jacobian times a vector
+(:meth:`~sandbox.ParticleSystem.force_differential`), never the matrix, and the methods know
+nothing else of the physics. Conjugate gradients, preconditioned by the masses, run on the
+free particles only (pinned ones have zero inverse mass and zero force differential: Baraff
+and Witkin's filter); the mass preconditioner keeps every iterate's total momentum change
+equal to the external impulse, so springs conserve momentum even when the solve stops early.
 
 Where the solver loop runs:
 
@@ -11,10 +17,11 @@ Where the solver loop runs:
   :class:`~sandbox.Once` stage, stopping at the tolerance;
 - **step mode** (GPUs, large systems): Taichi parallelises only a kernel's
   outermost loops, so a runtime loop around the matrix-vector product would
-  run it on one thread, and unrolling a tolerance-driven loop at compile time
-  is not possible (a fixed count of unrolled iterations costs a compile per
-  iteration). The step is then driven from Python (the slow path, no plan):
-  one parallel kernel per CG iteration, which returns whether it converged.
+  run it on one thread, and a tolerance-driven loop cannot be unrolled at
+  compile time (a fixed count of unrolled iterations is a compile per
+  iteration and no early stop). The step is then driven from Python (the slow
+  path, no plan): one parallel kernel per CG iteration, which returns whether
+  it converged.
 """
 
 import math
@@ -24,38 +31,25 @@ import taichi as ti
 from sandbox import runtime
 from sandbox import Evaluate, Integrator, Once, Update, register_integrator
 
-__all__ = ["BackwardEuler"]
+__all__ = ["BackwardEuler", "BDF2"]
 
 # the solver's scalars, one small field: r.z now, at the start, p.q, r.z after the update
 _RZ, _RZ0, _PQ, _RZ_NEW = range(4)
+# the step's coefficients: g (the matrix), h_f (the force's weight), and the method's mode
+_G, _HF, _MODE = range(3)
 
 
-@register_integrator("backward_euler")
 @ti.data_oriented
-class BackwardEuler(Integrator):
-    """Backward (implicit) Euler, linearised: one Newton step a time step, solved by conjugate gradients.
+class NewtonCG(Integrator):
+    """One linearised implicit step solved by preconditioned conjugate gradients (a base class).
 
-    ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``, then ``v += dv`` and ``x += dt v``, with
-    ``K = df/dx`` (its definite part: compressed springs add no geometric stiffness) and
-    ``D = df/dv`` at the start of the step, forces at ``t + dt`` (Baraff and Witkin,
-    SIGGRAPH 1998, eq. 18). Conjugate gradients, preconditioned by the masses, run on the
-    free particles only (pinned ones have zero inverse mass and zero force differential,
-    which is Baraff and Witkin's filter); the mass preconditioner keeps every CG iterate's
-    total momentum change equal to the external impulse, so springs conserve momentum
-    even when the solve stops early.
-
-    Order 1, one acceleration evaluation and ``1 + iterations`` Jacobian products per step.
-    Unconditionally stable on linear problems: on the undamped oscillator each step
-    multiplies the energy by exactly ``1 / (1 + (w dt)^2)``, numerical damping that grows
-    with ``dt`` (the mirror image of explicit Euler's ``1 + (w dt)^2``).
+    Subclasses give, as ``ti.func`` s, :meth:`_coefficients` (``g``, ``h_f`` into ``self._coef``),
+    :meth:`_offsets` (``u``, ``w`` of particle ``i``) and :meth:`_advance` (the update from ``dv``).
 
     Args:
-        tolerance: stop CG when the residual's M^-1 norm falls below this fraction of its
-            start.
+        tolerance: stop CG when the residual's M^-1 norm falls below this fraction of its start.
         max_iterations: at most this many CG iterations a step.
     """
-
-    order, evaluations = 1, 1
 
     def __init__(self, tolerance: float = 1e-5, max_iterations: int = 200):
         if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 0 <= tolerance < 1):
@@ -70,8 +64,10 @@ class BackwardEuler(Integrator):
         self.dv, self.r, self.p, self.q = (ti.Vector.field(3, fp, n) for _ in range(4))
         self.dx_trial, self.dv_trial, self.df = (ti.Vector.field(3, fp, n) for _ in range(3))
         self._cg = ti.field(fp, 4)
+        self._coef = ti.field(fp, 3)
         self._limits = ti.field(fp, 2)   # tolerance^2, max iterations: runtime values
         self._used = ti.field(ti.i32, ())
+        self._after_stages = self._after()
         super().bind(system)
         runtime.write(lambda: self._set_limits(self.tolerance ** 2, self.max_iterations))
 
@@ -83,7 +79,11 @@ class BackwardEuler(Integrator):
         if not self.system.serial_forces:
             return None   # step mode: the CG loop is driven from Python (see the module docstring)
         s = self.system
-        return [Evaluate(s.x, s.v, s.a, 1.0), Once(self._solve, 1.0), Update(self._advance)]
+        return [Evaluate(s.x, s.v, s.a, 1.0), Once(self._solve, 1.0), Update(self._advance)] + self._after()
+
+    def _after(self) -> list:
+        """Stages after the update (bookkeeping)."""
+        return []
 
     def stats(self) -> dict:
         """The last step's solve: ``cg_iterations`` and ``cg_residual`` (the relative residual reached)."""
@@ -102,17 +102,20 @@ class BackwardEuler(Integrator):
 
     @ti.func
     def _begin(self, dt, t):
-        # b = dt (f + dt K v) with f = m a from the Evaluate stage; dv = 0, r = b, p = M^-1 r
+        # b = M u + h_f (f + K w) with f = m a from the Evaluate stage; dv = 0, r = b, p = M^-1 r
         s = self.system
+        self._coefficients(dt)
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
-            self.dx_trial[i] = dt * s.v[i]
+            self.dx_trial[i] = self._offsets(i, dt)[1]
             self.dv_trial[i] = ti.Vector.zero(s.dtype, 3)
         s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
         self._cg[_RZ] = 0.0
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
-            r = dt * (s.mass[i] * s.a[i] + self.df[i])   # zero for pinned particles: a = df = 0
+            r = ti.Vector.zero(s.dtype, 3)
+            if s.inv_mass[i] > 0:   # (a and df are zero on pinned particles, u need not be)
+                r = s.mass[i] * self._offsets(i, dt)[0] + self._coef[_HF] * (s.mass[i] * s.a[i] + self.df[i])
             self.r[i] = r
             self.dv[i] = ti.Vector.zero(s.dtype, 3)
             self.p[i] = s.inv_mass[i] * r
@@ -122,12 +125,13 @@ class BackwardEuler(Integrator):
 
     @ti.func
     def _iterate(self, dt, t):
-        # one preconditioned CG iteration on A = M - dt D - dt^2 K, A p = M p - df(dt^2 p, dt p)
+        # one preconditioned CG iteration on A = M - g D - g^2 K, A p = M p - df(g^2 p, g p)
         s = self.system
+        g = self._coef[_G]
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
-            self.dx_trial[i] = dt * dt * self.p[i]
-            self.dv_trial[i] = dt * self.p[i]
+            self.dx_trial[i] = g * g * self.p[i]
+            self.dv_trial[i] = g * self.p[i]
         s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
         self._cg[_PQ] = 0.0
         ti.loop_config(serialize=s.serial)
@@ -154,13 +158,6 @@ class BackwardEuler(Integrator):
         if self._cg[_PQ] <= 0:
             self._cg[_RZ] = 0.0   # no descent left (A is SPD on the free particles): stop
         self._used[None] += 1
-
-    @ti.func
-    def _advance(self, p, dt):
-        # v += dv ; x += dt v
-        s = self.system
-        s.v[p] += self.dv[p]
-        s.x[p] += dt * s.v[p]
 
     # -- step mode: the loop driven from Python -----------------------------------------
 
@@ -194,3 +191,116 @@ class BackwardEuler(Integrator):
         ti.loop_config(serialize=self.system.serial)
         for p in range(self.system.n):
             self._advance(p, dt)
+        for k in ti.static(range(len(self._after_stages))):
+            self._after_stages[k].func(dt)
+
+
+@register_integrator("backward_euler")
+@ti.data_oriented
+class BackwardEuler(NewtonCG):
+    """Backward (implicit) Euler, linearised: one Newton step a time step, solved by conjugate gradients.
+
+    ``(M - dt D - dt^2 K) dv = dt (f + dt K v)``, then ``v += dv`` and ``x += dt v``, with
+    ``K``, ``D`` the force's Jacobians at the start of the step and the forces at ``t + dt``
+    (Baraff and Witkin, SIGGRAPH 1998, eq. 18; see :mod:`integrators.implicit`).
+
+    Order 1, one acceleration evaluation and ``1 + iterations`` Jacobian products per step.
+    Unconditionally stable on linear problems: on the undamped oscillator each step
+    multiplies the energy by exactly ``1 / (1 + (w dt)^2)``, numerical damping that grows
+    with ``dt`` (the mirror image of explicit Euler's ``1 + (w dt)^2``).
+
+    Args:
+        tolerance: stop CG when the residual's M^-1 norm falls below this fraction of its start.
+        max_iterations: at most this many CG iterations a step.
+    """
+
+    order, evaluations = 1, 1
+
+    @ti.func
+    def _coefficients(self, dt):
+        self._coef[_G], self._coef[_HF] = dt, dt
+
+    @ti.func
+    def _offsets(self, i, dt):
+        # u = 0, w = dt v
+        return ti.Vector.zero(self.system.dtype, 3), dt * self.system.v[i]
+
+    @ti.func
+    def _advance(self, p, dt):
+        # v += dv ; x += dt v
+        s = self.system
+        s.v[p] += self.dv[p]
+        s.x[p] += dt * s.v[p]
+
+
+@register_integrator("bdf2")
+@ti.data_oriented
+class BDF2(NewtonCG):
+    """BDF2 (second-order backward differentiation), linearised: one Newton step solved by CG.
+
+    ``x+ = (4 x - x-)/3 + g v+`` and ``v+ = (4 v - v-)/3 + g a(x+, v+)`` with ``g = 2 dt / 3``,
+    linearised at the start of the step: ``(M - g D - g^2 K) dv = M (v - v-)/3 + g (f + K w)``,
+    ``w = (x - x-)/3 + g v`` (Choi and Ko, SIGGRAPH 2002). The first step, and the first after
+    a change of ``dt`` or a :meth:`reset`, is the linearised trapezoidal rule ``(M - dt/2 D -
+    dt^2/4 K) dv = dt (f + K dt/2 v)``, ``x += dt/2 (v + v+)``, exact for a constant force.
+
+    Order 2, one acceleration evaluation and ``1 + iterations`` Jacobian products per step;
+    A-stable (the energy of the undamped oscillator decays at every ``dt``, less than backward
+    Euler's for small ``w dt``). Keeps the previous position and velocity.
+
+    Args:
+        tolerance: stop CG when the residual's M^-1 norm falls below this fraction of its start.
+        max_iterations: at most this many CG iterations a step.
+    """
+
+    order, evaluations = 2, 1
+
+    def bind(self, system) -> None:
+        self.x_prev = ti.Vector.field(3, system.dtype, system.n)
+        self.v_prev = ti.Vector.field(3, system.dtype, system.n)
+        self.started = ti.field(ti.i32, ())
+        self.dt_prev = ti.field(system.dtype, ())
+        super().bind(system)
+        self.reset()
+
+    def reset(self) -> None:
+        runtime.write(lambda: self.started.__setitem__(None, 0))
+
+    def _after(self) -> list:
+        return [Once(self._remember)]
+
+    @ti.func
+    def _coefficients(self, dt):
+        # BDF2 with a history taken at this dt, else the trapezoidal start
+        self._coef[_MODE] = 0.0
+        self._coef[_G], self._coef[_HF] = 0.5 * dt, dt
+        if self.started[None] == 1 and self.dt_prev[None] == dt:
+            self._coef[_MODE] = 1.0
+            self._coef[_G], self._coef[_HF] = 2.0 / 3.0 * dt, 2.0 / 3.0 * dt
+
+    @ti.func
+    def _offsets(self, i, dt):
+        s = self.system
+        u = ti.Vector.zero(s.dtype, 3)
+        w = 0.5 * dt * s.v[i]
+        if self._coef[_MODE] > 0:
+            u = (s.v[i] - self.v_prev[i]) / 3.0
+            w = (s.x[i] - self.x_prev[i]) / 3.0 + self._coef[_G] * s.v[i]
+        return u, w
+
+    @ti.func
+    def _advance(self, p, dt):
+        s = self.system
+        x, v = s.x[p], s.v[p]
+        v_new = v + self.dv[p]
+        if self._coef[_MODE] > 0:
+            s.x[p] = (4.0 * x - self.x_prev[p]) / 3.0 + self._coef[_G] * v_new   # x+ = (4x - x-)/3 + g v+
+        else:
+            s.x[p] = x + 0.5 * dt * (v + v_new)                                  # x += dt/2 (v + v+)
+        s.v[p] = v_new
+        self.x_prev[p], self.v_prev[p] = x, v
+
+    @ti.func
+    def _remember(self, dt):
+        self.started[None] = 1
+        self.dt_prev[None] = dt

@@ -20,6 +20,7 @@ INTEGRATORS = Registry("integrator", Integrator, {
     "verlet": "integrators.verlet:Verlet",
     "velocity_verlet": "integrators.verlet:VelocityVerlet",
     "backward_euler": "integrators.implicit:BackwardEuler",
+    "bdf2": "integrators.implicit:BDF2",
 }, group="cloth_sandbox.integrators")
 
 CONSTRAINTS = Registry("constraint", Constraint, {

@@ -1,4 +1,4 @@
-"""Backward Euler beyond what every integrator is tested for (tests/test_integrators.py).
+"""Backward Euler and BDF2 beyond what every integrator is tested for (tests/test_integrators.py).
 
 The stiff cloth at 50x the step where symplectic Euler diverges, the solver's statistics and
 limits, and the step-mode path (the CG loop driven from Python, parallel loops) against the
@@ -29,20 +29,20 @@ def test_symplectic_euler_limit_on_the_stiff_cloth():
         sim.step(250)
 
 
-@pytest.fixture(scope="module")
-def stiff_at_50x():
-    """The stiff cloth run for 3 s with backward Euler at 50x symplectic Euler's limit (f64: the
-    check of the forces' balance reads below f32's round-off in ks = 4000 N/m springs)."""
-    sim = sandbox.Simulation(SCENE, precision="f64", integrator="backward_euler")
+@pytest.fixture(scope="module", params=["backward_euler", "bdf2"])
+def stiff_at_50x(request):
+    """The stiff cloth run for 3 s at 50x symplectic Euler's limit (f64: the check of the
+    forces' balance reads below f32's round-off in ks = 4000 N/m springs)."""
+    sim = sandbox.Simulation(SCENE, precision="f64", integrator=request.param)
     sim.dt = 50 * SYMPLECTIC_LIMIT
     sim.step(round(3.0 / sim.dt))
     return sim
 
 
-def test_backward_euler_is_stable_on_the_stiff_cloth_at_50x_the_symplectic_limit(stiff_at_50x):
+def test_implicit_methods_are_stable_on_the_stiff_cloth_at_50x_the_symplectic_limit(stiff_at_50x):
     sim = stiff_at_50x
     sim.check_divergence()
-    # it came to rest where the forces balance (backward Euler's fixed point is f(x) = 0)
+    # it came to rest where the forces balance (the fixed point of either method is f(x) = 0)
     assert np.abs(sim.velocities()).max() < 1e-4
     a = sim.system.a
     sim.system.eval_acceleration(sim.system.x, sim.system.v, a)
@@ -57,7 +57,7 @@ def test_solver_statistics_and_limits(stiff_at_50x):
     assert 10 < stats["cg_iterations"] < stiff_at_50x.integrator.max_iterations
     assert 0 < stats["cg_residual"] <= stiff_at_50x.integrator.tolerance
     sim = sandbox.Simulation(SCENE)
-    sim.set_integrator("backward_euler", max_iterations=3)
+    sim.set_integrator(stiff_at_50x.integrator_name, max_iterations=3)
     sim.dt = 50 * SYMPLECTIC_LIMIT
     sim.step()
     stats = sim.integrator.stats()
@@ -72,13 +72,14 @@ def test_bad_solver_parameters_are_refused(params, message):
         sandbox.integrator_class("backward_euler")(**params)
 
 
-def test_step_mode_drives_the_solver_from_python_with_the_same_result():
+@pytest.mark.parametrize("name", ["backward_euler", "bdf2"])
+def test_step_mode_drives_the_solver_from_python_with_the_same_result(name):
     results = []
     for mode in ("frame", "step"):
         sim = sandbox.Simulation(small_cloth(), precision="f64")
         if mode == "step":   # what a GPU or a large system on many CPU threads gets: parallel loops
             sim.system.serial_forces = sim.system.serial = False
-        sim.set_integrator("backward_euler", tolerance=1e-10)
+        sim.set_integrator(name, tolerance=1e-10)
         assert sim.runs_fused == (mode == "frame")
         sim.dt = 0.02
         sim.step(40)

@@ -19,7 +19,8 @@ from sandbox.testing import (
 )
 
 EXPECTED_ORDER = {"explicit_euler": 1, "symplectic_euler": 1, "midpoint": 2, "rk2": 2,
-                  "verlet": 2, "velocity_verlet": 2, "rk4": 4, "backward_euler": 1}
+                  "verlet": 2, "velocity_verlet": 2, "rk4": 4, "backward_euler": 1,
+                  "bdf2": 2}
 
 
 def test_builtins_are_registered_with_their_textbook_order():
@@ -81,11 +82,13 @@ def test_symplectic_energy_bounded_over_1e5_steps(name):
     assert whole[1] - first[1] < 1e-3 and first[0] - whole[0] < 1e-3   # (sampled every 100 steps)
 
 
-def test_backward_euler_energy_decays_at_any_step():
-    # the mirror image of explicit Euler: each step multiplies the energy by 1 / (1 + (w dt)^2),
-    # on the undamped oscillator, however large the step
+@pytest.mark.parametrize("name", ["backward_euler", "bdf2"])
+def test_implicit_energy_decays_never_grows_at_any_step(name):
+    # the mirror image of explicit Euler: backward Euler multiplies the energy of the undamped
+    # oscillator by 1 / (1 + (w dt)^2) each step, however large the step; BDF2 (A-stable)
+    # damps it less at small w dt, and never lets it grow either
     ks = 4.0
-    sim = sandbox.Simulation(oscillator_scene(ks), precision="f64", integrator="backward_euler")
+    sim = sandbox.Simulation(oscillator_scene(ks), precision="f64", integrator=name)
     sim.check_interval = 10 ** 9
     for w_dt in (0.05, 0.5, 2.0, 10.0, 100.0):
         sim.reset()
@@ -94,9 +97,12 @@ def test_backward_euler_energy_decays_at_any_step():
         for _ in range(30):
             sim.step()
             e.append(sim.energy()["total"])
-        factors = np.array(e[1:4]) / np.array(e[:3])
-        np.testing.assert_allclose(factors, 1 / (1 + w_dt ** 2), rtol=1e-9)
-        assert np.all(np.diff(e) <= 1e-12 * e[0])   # never grows (down to round-off in x - l0)
+        if name == "backward_euler":
+            factors = np.array(e[1:4]) / np.array(e[:3])
+            np.testing.assert_allclose(factors, 1 / (1 + w_dt ** 2), rtol=1e-9)
+            assert np.all(np.diff(e) <= 1e-12 * e[0])   # never grows (down to round-off in x - l0)
+        else:
+            assert max(e) <= e[0] * (1 + 1e-12) and e[-1] < e[0] * (1 - 1e-5)
 
 
 def test_explicit_euler_energy_is_not_bounded():
