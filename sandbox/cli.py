@@ -162,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .lectures.commands import add_commands  # stability, energy, ...: sandbox/lectures/
     add_commands(sub, overrides, _positive)
+    from . import plugin_commands  # check, new: sandbox/plugin_commands.py
+    plugin_commands.add_commands(sub, debugging)
     return parser
 
 
@@ -262,18 +264,28 @@ def _render(args) -> int:
 
 
 def _validate(args) -> int:
+    from .plugin_commands import try_plugins
+    from .plugins import PluginError
     from .scene import SceneError, load_scene
 
     status, limits = EXIT_OK, _limits(args)
-    for path in args.scenes:
+    for path in args.scenes:  # every file is checked, whatever an earlier one did
         try:
-            load_scene(path, args.overrides, precision=args.precision, limits=limits)
+            scene = load_scene(path, args.overrides, precision=args.precision, limits=limits)
+            problems = try_plugins(scene, args.precision)  # each plugin it names runs a few steps
         except SceneError as exc:
-            status = EXIT_USAGE
+            status = max(status, EXIT_USAGE)
             for issue in exc.issues:
                 print(issue if issue.file else f"{path}: {issue}")
+        except PluginError as exc:
+            status = max(status, _plugin_exit(exc))
+            print(f"{path}: {exc}")
         else:
-            print(f"{path}: ok")
+            for problem in problems:
+                print(f"{path}: {problem}")
+            status = max(status, EXIT_PLUGIN if problems else EXIT_OK)
+            if not problems:
+                print(f"{path}: ok")
     return status
 
 
@@ -338,25 +350,6 @@ def _catch_signals() -> dict:
     return previous
 
 
-def _plugin_frame(exc: BaseException) -> tuple[str, int] | None:
-    """Where in a plugin's own code ``exc`` was raised (the innermost such frame), or None.
-
-    A plugin is a module outside cloth-sandbox and Taichi that defines an integrator or a constraint.
-    """
-    from .constraint import Constraint
-    from .integrator import Integrator
-
-    found = None
-    for frame, line in traceback.walk_tb(exc.__traceback__):
-        module = frame.f_globals.get("__name__", "")
-        if module.partition(".")[0] in ("sandbox", "integrators", "constraints", "taichi"):
-            continue
-        if any(isinstance(v, type) and issubclass(v, (Integrator, Constraint)) and v.__module__ == module
-               for v in list(frame.f_globals.values())):
-            found = (frame.f_code.co_filename, line)
-    return found
-
-
 def _innermost(exc: BaseException) -> str:
     frames = list(traceback.walk_tb(exc.__traceback__))
     return f" ({frames[-1][0].f_code.co_filename}:{frames[-1][1]})" if frames else ""
@@ -397,7 +390,26 @@ def _main(argv) -> int:
         return 128 + exc.signum
 
 
+def _plugin_exit(exc) -> int:
+    """5 for a plugin that was found and failed (or broke its contract), 2 for one not found."""
+    from .plugin_checks import PluginFault
+
+    return EXIT_PLUGIN if isinstance(exc, PluginFault) or exc.__cause__ is not None else EXIT_USAGE
+
+
+def _plugin_note(integrator: str) -> str:
+    """For a run that diverged: which plugin file was integrating, if not a built-in."""
+    from .registry import INTEGRATORS
+
+    origin = INTEGRATORS.origin(integrator)
+    if origin.startswith("built-in"):
+        return ""
+    return (f" (the integrator is the plugin {origin}; 'cloth-sandbox check {integrator}' tests its order, "
+            f"stability and finiteness)")
+
+
 def _run(args) -> int:
+    from .plugin_checks import describe_failure
     from .plugins import PluginError
     from .runtime import BackendError
     from .scene import SceneError
@@ -417,21 +429,29 @@ def _run(args) -> int:
             return EXIT_USAGE
         if isinstance(exc, PluginError):  # found but failing to load is the plugin's fault, not found is usage
             _error(str(exc))
-            return EXIT_PLUGIN if exc.__cause__ is not None else EXIT_USAGE
+            return _plugin_exit(exc)
         if isinstance(exc, Diverged):
             partial = args.kept() if hasattr(args, "kept") else "no video was written"
-            _error(f"{exc}. The render stopped; {partial}.")
+            _error(f"{exc}{_plugin_note(exc.integrator)}. The render stopped; {partial}.")
             return EXIT_DIVERGED
         if isinstance(exc, (OutputError, BackendError)):
             _error(str(exc))
             return EXIT_OUTPUT
         hint = "" if args.debug else "; run with --debug for the traceback"
-        where = _plugin_frame(exc)
-        if where is not None:
-            _error(f"a plugin failed: {type(exc).__name__}: {exc} ({where[0]}:{where[1]}){hint}")
+        fault = describe_failure(exc, "a plugin failed")
+        if fault is not None:
+            _error(f"{fault}{hint}")
             return EXIT_PLUGIN
         _error(f"internal error: {type(exc).__name__}: {exc}{_innermost(exc)}{hint}; please report it")
         return EXIT_INTERNAL
+    except SystemExit as exc:  # sys.exit in a plugin's step ends only the plugin's part, with its place
+        fault = describe_failure(exc, "a plugin failed")
+        if fault is None:
+            raise
+        if args.debug:
+            traceback.print_exc()
+        _error(str(fault))
+        return EXIT_PLUGIN
 
 
 if __name__ == "__main__":

@@ -37,6 +37,13 @@ class PluginInfo:
     description: str = ""
 
 
+def _resolved_from(path: str) -> str:
+    """How a relative plugin path was resolved, for 'not found' messages."""
+    if Path(path).expanduser().is_absolute():
+        return ""
+    return f" ('{path}' is resolved against the working folder {Path.cwd()}; in a scene file, against the scene's folder)"
+
+
 def _same_class(held: str, target: str) -> bool:
     """Whether ``module:Class`` strings name one class: equal, or a class of a package re-exported by it
     (an entry point ``my_pkg:Ralston`` for ``my_pkg.ralston:Ralston``)."""
@@ -62,6 +69,7 @@ class Registry:
         self._replaced: dict[str, str] = {}     # name -> what a replace=True registration replaced
         self._scanned_entry_points = False
         self._shadowed: list[str] = []          # entry points that clash with a built-in's name
+        self._checked: set[type] = set()        # classes that passed the contract checks
         self._loading_origin: str | None = None
 
     # -- registration -------------------------------------------------------------
@@ -90,9 +98,10 @@ class Registry:
                 if name in self._replaced and lazy:
                     return cls  # the built-in a plugin replaced is imported after all: the plugin keeps the name
                 if not replace:
+                    shown = cls.__qualname__ if cls.__module__.startswith(FILE_MODULE_PREFIX) else target
                     raise PluginError(
                         f"{self.kind} name '{name}' is taken: {held[1]} ({held[0]}) has it, and {origin} "
-                        f"({target}, {where}) registers it again; choose another name, or write "
+                        f"({shown}, {where}) registers it again; choose another name, or write "
                         f"register_{self.kind}('{name}', replace=True) to replace it")
                 self._replaced[name] = f"{held[1]} {held[0]}"
                 origin = f"{origin}, replacing {held[1]} {held[0]}"
@@ -168,6 +177,13 @@ class Registry:
         if isinstance(spec, type):
             if self.base is not None and not issubclass(spec, self.base):
                 raise PluginError(f"{spec!r} is not a subclass of {self.base.__name__}")
+            if spec not in self._checked:
+                from .plugin_checks import PluginFault, contract_problems
+
+                problems = contract_problems(spec)
+                if problems:
+                    raise PluginFault(f"{self.kind} plugin " + "; ".join(problems))
+                self._checked.add(spec)
             return spec
         if not isinstance(spec, str) or not spec:
             raise PluginError(f"a {self.kind} is given by a name, found {spec!r}")
@@ -191,39 +207,62 @@ class Registry:
         raise PluginError(f"unknown {self.kind} '{spec}'{hint} Available: {', '.join(known)}")
 
     def _import(self, target: str, origin: str):
+        from .plugin_checks import PluginFault, guarded_import
+
         module_name, _, attr = target.partition(":")
         try:
-            module = importlib.import_module(module_name)
-            cls = getattr(module, attr) if attr else None
-        except Exception as exc:  # a third-party plugin may fail in any way
-            raise PluginError(f"cannot load {self.kind} '{target}' ({origin}): {exc}") from exc
+            with guarded_import(f"cannot load {self.kind} '{target}' ({origin})"):
+                module = importlib.import_module(module_name)
+        except PluginFault as exc:
+            missing = exc.__cause__
+            if isinstance(missing, ModuleNotFoundError) and missing.name and module_name.startswith(missing.name):
+                raise PluginError(f"{self.kind} '{target}' ({origin}): no module named '{missing.name}' on the "
+                                  f"Python path (sys.path; the working folder is {Path.cwd()})") from None
+            raise
+        cls = getattr(module, attr, None) if attr else None
         if cls is None or not isinstance(cls, type):
-            raise PluginError(f"'{target}' ({origin}) does not name a class")
+            raise PluginError(f"'{target}' ({origin}) does not name a class"
+                              + (f" (the module {getattr(module, '__file__', module_name)} has no '{attr}')"
+                                 if attr and cls is None else ""))
         return self.get(cls)
 
-    def _load_file(self, path: str, attr: str):
-        file = Path(path).expanduser().resolve()
-        if not file.is_file():
-            raise PluginError(f"{self.kind} plugin file not found: {path}")
+    def _load_file(self, path: str, attr: str, reload: bool = False):
+        from .plugin_checks import guarded_import
+
+        file = Path(path).expanduser().absolute()
+        if not file.exists():
+            raise PluginError(f"{self.kind} plugin file not found: {file}" + _resolved_from(path))
+        if file.is_dir():
+            raise PluginError(f"{self.kind} plugin {file} is a folder, not a .py file: name a file in it "
+                              f"('{file}/name.py[:Class]'), or a package on the Python path as 'package.module:Class'")
+        if file.suffix != ".py":
+            raise PluginError(f"{self.kind} plugin {file} is not a Python file: a plugin file's name ends in .py "
+                              f"(or name an installed plugin by its id or 'package.module:Class')")
+        file = file.resolve()
         module_name = f"{FILE_MODULE_PREFIX}{abs(hash(str(file)))}"
-        module = sys.modules.get(module_name)
+        module = None if reload else sys.modules.get(module_name)
         before = dict(self._classes)
         if module is None:
             spec = importlib.util.spec_from_file_location(module_name, file)
             module = importlib.util.module_from_spec(spec)
+            previous = sys.modules.get(module_name)
             sys.modules[module_name] = module
-            self._loading_origin = f"file {path}"
+            self._loading_origin = f"file {file}"
             try:
-                spec.loader.exec_module(module)
-            except Exception as exc:
-                del sys.modules[module_name]
-                raise PluginError(f"cannot load {self.kind} plugin file {path}: {exc}") from exc
+                with guarded_import(f"cannot load {self.kind} plugin {file}", (str(file),)):
+                    spec.loader.exec_module(module)
+            except PluginError:
+                if previous is None:
+                    del sys.modules[module_name]
+                else:  # a failed reload keeps the module that worked
+                    sys.modules[module_name] = previous
+                raise
             finally:
                 self._loading_origin = None
         if attr:
             cls = getattr(module, attr, None)
             if not isinstance(cls, type):
-                raise PluginError(f"{path} has no class '{attr}'")
+                raise PluginError(f"{file} has no class '{attr}'")
             return self.get(cls)
         found = [c for c in vars(module).values()
                  if isinstance(c, type) and c.__module__ == module_name
@@ -232,6 +271,6 @@ class Registry:
         candidates = new or found
         if len(candidates) != 1:
             names = ", ".join(c.__name__ for c in candidates) or "none"
-            raise PluginError(f"{path} defines {len(candidates)} {self.kind} classes ({names}); "
+            raise PluginError(f"{file} defines {len(candidates)} {self.kind} classes ({names}); "
                               f"name one as '{path}:ClassName'")
-        return candidates[0]
+        return self.get(candidates[0])

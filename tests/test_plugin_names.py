@@ -32,7 +32,7 @@ def test_a_plugin_taking_a_builtin_name_is_refused_naming_both(tmp_path, capsys)
     assert "'rk4' is taken: built-in (integrators.rk:RK4)" in message
     assert f"file {path}" in message and f"{path}:4" in message and "replace=True" in message
     assert sandbox.integrator_class("rk4").__module__ == "integrators.rk"   # the built-in is untouched
-    assert main(["validate", str(_scene(tmp_path, "./mine.py"))]) == 2
+    assert main(["validate", str(_scene(tmp_path, "./mine.py"))]) == 5   # found, but breaks the rule
     assert "'rk4' is taken" in capsys.readouterr().out
 
 

@@ -65,11 +65,14 @@ def _checks(bodies: list[tuple[int, Any]], integrator, constraints: list[tuple[i
 def _integrator_issues(spec: str | IntegratorSpec) -> list[tuple[tuple, str]]:
     """Resolve the integrator through the registry and check its parameters against its constructor."""
     from ..registry import INTEGRATORS  # (the registry imports the plugin base classes, and Taichi)
+    from ..plugin_checks import PluginFault
     from ..plugins import PluginError
 
     name, params = (spec, {}) if isinstance(spec, str) else (spec.name, spec.params)
     try:
         cls = INTEGRATORS.get(name)
+    except PluginFault:
+        raise  # found but broken: the plugin's fault (exit 5), not the scene's
     except PluginError as exc:
         return [(("integrator",) if isinstance(spec, str) else ("integrator", "name"), str(exc))]
     try:
@@ -128,6 +131,7 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
     check its parameters against its ``params_model`` and, when every body is valid (``bodies``),
     against the scene with the plugin's ``check_scene``."""
     from ..registry import CONSTRAINTS  # (the registry imports the plugin base classes, and Taichi)
+    from ..plugin_checks import PluginFault
     from ..plugins import PluginError
 
     issues = []
@@ -139,6 +143,8 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
             continue
         try:
             cls = CONSTRAINTS.get(spec.type)
+        except PluginFault:
+            raise  # found but broken: the plugin's fault (exit 5), not the scene's
         except PluginError as exc:
             issues.append((("constraints", k, "type"), str(exc)))
             continue
