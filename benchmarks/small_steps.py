@@ -1,6 +1,6 @@
 """Small steps (issue 15): n substeps x 1 iteration against 1 step x n iterations, at equal cost.
 
-Usage: python benchmarks/small_steps.py [--n 1 2 5 10 20 50] [--duration 2] [--arch cpu]
+Usage: python benchmarks/small_steps.py [--n 1 2 5 10 20 50] [--duration 2] [--arch cpu] [--plot OUT.png]
 
 A 20 x 20 cloth (1 m, 0.5 kg, springs almost without stiffness and without dampers) starts
 level, held at two corners, and falls for ``--duration`` seconds at 60 frames a second.
@@ -68,7 +68,9 @@ def main() -> None:
     parser.add_argument("--n", type=int, nargs="+", default=[1, 2, 5, 10, 20, 50])
     parser.add_argument("--duration", type=float, default=2.0, help="simulated seconds (2)")
     parser.add_argument("--arch", default="cpu")
+    parser.add_argument("--plot", metavar="OUT.png", help="also plot strain and energy against n (matplotlib)")
     args = parser.parse_args()
+    results = {}
     print(f"cloth 20x20, {args.duration:g} s at {FPS:g} frames/s; strain of the structural springs, "
           f"dE: total mechanical energy at the end minus at the start [J] (m g over the cloth's 1 m: 4.9 J)")
     for kind in ("distance", "xpbd"):
@@ -82,8 +84,33 @@ def main() -> None:
               f"| {'mean':>9} {'max':>9} {'dE [J]':>9} {'ms/frame':>9}")
         for n in args.n:
             small, big = run(sim, n, 1, args.duration), run(sim, 1, n, args.duration)
+            results[kind, "n x 1", n], results[kind, "1 x n", n] = small, big
             cells = [f"{r['mean']:9.2e} {r['max']:9.2e} {r['dE']:9.3f} {r['ms_per_frame']:9.2f}" for r in (small, big)]
             print(f"{n:>4} | {cells[0]} | {cells[1]}")
+    if args.plot:
+        plot(args.plot, results, args.n)
+
+
+def plot(path: str, results: dict, ns: list[int]) -> None:
+    """Mean strain and energy change against the passes a frame, one line per constraint and split."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (strain, energy) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+    for kind in ("distance", "xpbd"):
+        for split, style in (("n x 1", "-"), ("1 x n", "--")):
+            label = f"{kind}, {'n substeps x 1 iteration' if split == 'n x 1' else '1 step x n iterations'}"
+            rows = [results[kind, split, n] for n in ns]
+            strain.loglog(ns, [r["mean"] for r in rows], style, marker="o", label=label)
+            energy.semilogx(ns, [r["dE"] for r in rows], style, marker="o", label=label)
+    strain.set(xlabel="relaxation passes a frame (n)", ylabel="mean structural strain", title="strain at 2 s")
+    energy.set(xlabel="relaxation passes a frame (n)", ylabel="energy change [J]", title="energy change",
+               ylim=(-5, 5))
+    strain.legend(fontsize=8)
+    fig.savefig(path, dpi=120)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
