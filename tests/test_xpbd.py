@@ -171,3 +171,36 @@ def test_scene_reference_lists_the_xpbd_keys():
     assert "relaxation gauss_seidel." in section.splitlines()[2]
     assert "| `compliance` | number or mapping | m/N | required | >= 0 |" in section
     assert "| `max_stretch` |" in text[text.index("## Constraint `distance`"):text.index("## Constraint `xpbd`")]
+
+
+def small_cloth():
+    weak = {"ks": 0.1, "kd": 0.002}
+    return {"dt": 2e-3, "bodies": [{"type": "cloth", "size": [0.3, 0.3], "resolution": [6, 6], "mass": 0.05,
+                                    "orientation": "horizontal", "pins": ["top_left", "top_right"],
+                                    "springs": {"structural": weak, "shear": weak, "bending": weak}}],
+            "constraints": [{"type": "xpbd", "compliance": {"structural": 1e-3, "shear": 1e-2, "bending": 0.1}}]}
+
+
+def test_frame_mode_step_mode_and_python_path_agree():
+    runs = {}
+    for mode in ("python", "frame", "step"):
+        sim = sandbox.Simulation(small_cloth(), precision="f64", fused=mode != "python")
+        if mode == "step":
+            sim.system.serial_forces = sim.system.serial = False   # parallel loops, a launch per step and per pass
+        runs[mode] = []
+        # passes unrolled into the step's second launch, one launch a pass, and the tolerance's early stop
+        for iterations, tolerance in ((10, 0.0), (20, 0.0), (40, 1e-7)):
+            sim.reset()
+            sim.solver.iterations, sim.solver.tolerance = iterations, tolerance
+            sim.step(50)
+            runs[mode].append((sim.positions(), sim.constraint_iterations, sim.constraint_residual))
+        x0 = sim.system.arrays.positions
+        if mode != "python":
+            assert sim._compiled.frame_mode == (mode == "frame")
+    for mode in ("frame", "step"):
+        for (x, used, residual), (x_ref, used_ref, residual_ref) in zip(runs[mode], runs["python"]):
+            np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-9)
+            assert used == used_ref and residual == pytest.approx(residual_ref, rel=1e-6, abs=1e-12)
+    assert np.abs(runs["python"][0][0] - x0).max() > 0.02   # it fell
+    assert [run[1] for run in runs["python"]][:2] == [10, 20] and 1 < runs["python"][2][1] < 40
+    assert runs["python"][2][2] <= 1e-7 < runs["python"][0][2]
