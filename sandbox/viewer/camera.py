@@ -34,6 +34,8 @@ class OrbitCamera:
     pitch: float = 0.0
     fov: float = 45.0
     shift: float = 0.0
+    #: the point the camera moves with (see :meth:`track`), None until the first call
+    tracked: np.ndarray | None = None
 
     @classmethod
     def framing(cls, lo, hi, spec=None) -> OrbitCamera:
@@ -78,6 +80,13 @@ class OrbitCamera:
     def metres_per_pixel(self, height_px: int) -> float:
         """Size of a pixel at the target's depth [m]: draws a radius in pixels."""
         return 2 * self.distance * math.tan(math.radians(self.fov) / 2) / max(height_px, 1)
+
+    def track(self, point) -> None:
+        """Move with ``point`` [m] (a following camera): the target keeps its offset from it."""
+        point = np.asarray(point, dtype=np.float64)
+        if self.tracked is not None:
+            self.target = self.target + (point - self.tracked)
+        self.tracked = point
 
     def orbit(self, dyaw: float, dpitch: float) -> None:
         """Turn about the target [rad]."""

@@ -119,6 +119,8 @@ class SceneRenderer:
         self.colour = ti.Vector.field(3, ti.f32, n)
         self.pinned = ti.Vector.field(3, ti.f32, n)
         self.marker = ti.Vector.field(3, ti.f32, 1)
+        #: the mean particle position [m] at the last update (what a following camera tracks)
+        self.centre_field = ti.Vector.field(3, ti.f32, ())
         self.cloths = [b for b in system.bodies if b.type == "cloth"]
         self.loose = [b for b in system.bodies if b.type != "cloth"]
         #: (first particle, nx, ny) of every cloth: the normals' stencil, unrolled at compile time
@@ -225,9 +227,11 @@ class SceneRenderer:
     def _update(self, x: ti.template(), inv_mass: ti.template(),
                 poses: ti.types.ndarray(dtype=ti.f32, ndim=2)) -> ti.i32:
         # one launch a frame; each top-level loop sees the previous one's writes
+        self.centre_field[None] = ti.Vector.zero(ti.f32, 3)
         ti.loop_config(serialize=self.serial)
         for p in range(self.n):  # a range-for: loop_config has no effect on a struct-for
             self.pos[p] = ti.cast(x[p], ti.f32)
+            self.centre_field[None] += self.pos[p] / self.n
         for g in ti.static(range(len(self.grids))):
             first, nx, ny = ti.static(self.grids[g])
             ti.loop_config(serialize=self.serial)
@@ -270,6 +274,10 @@ class SceneRenderer:
         for k in self._moving:
             self._set_pose(k, system.time)
         self.n_pinned = int(self._update(system.x, system.inv_mass, self.poses))
+
+    def centre(self) -> np.ndarray:
+        """The mean particle position [m] at the last :meth:`update`."""
+        return self.centre_field[None].to_numpy().astype(np.float64)
 
     # -- drawing ------------------------------------------------------------------------
 

@@ -505,9 +505,11 @@ class ViewerVideo:
     def render(self, runner, out: np.ndarray | None = None) -> np.ndarray:
         """The current frame as ``height x width x 3`` uint8, into ``out`` if given."""
         sim, clock = runner.simulation, self.clock
+        self.renderer.update()
+        if sim.scene.camera is not None and sim.scene.camera.follow:
+            self.camera.track(self.renderer.centre())
         self.camera.apply(self.ti_camera, self.size[0] / self.size[1])
         self.scene.set_camera(self.ti_camera)
-        self.renderer.update()
         clock.lap("update")
         self.renderer.draw(self.scene, self.options, self.camera, self.size[1])
         self.canvas.set_background_color(BACKGROUND)

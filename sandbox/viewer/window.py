@@ -234,9 +234,13 @@ class ViewerWindow:
         self._handle_held_keys()
         self.camera.shift = self._view_shift()
         clock.lap("input")
+        self.renderer.update()
+        if runner.simulation.scene.camera is not None and runner.simulation.scene.camera.follow:
+            centre = self.renderer.centre()
+            self.camera.track(centre)
+            self.home.track(centre)  # c puts the camera back where it follows from now
         self.camera.apply(self.ti_camera, self._aspect())
         self.scene.set_camera(self.ti_camera)
-        self.renderer.update()
         clock.lap("update")
         marker = None
         if runner.interaction.grabbed is not None:
