@@ -57,9 +57,10 @@ wind:                         # a gusty breeze across the carousel; the viewer's
   coupling: 0.8               # [1/s]
   gust: 0.6
   gust_frequency: 0.5         # [Hz]
-camera:                       # frames the carousel: the runner circles x = -1.6 m
-  position: [-1.6, 2.6, 5.0]
-  target: [-1.6, 0.6, 0.0]
+camera:                       # follows the runner round the carousel, looking from behind and above
+  position: [1.5, 2.75, 2.0]
+  target: [0.0, 1.4, 0.3]
+  follow: true
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.04}
 relaxation: {iterations: 6}   # residual ~1 mm; 10 passes cost a third more per step
