@@ -23,6 +23,8 @@ from typing import Any, ClassVar
 
 import taichi as ti
 
+from .kernels import copy, copy_fields
+
 __all__ = ["Constraint", "ConstraintSolver"]
 
 
@@ -207,16 +209,10 @@ class ConstraintSolver:
     # -- the fused parts --------------------------------------------------------------
 
     @ti.func
-    def _copy(self, source, target):
-        ti.loop_config(serialize=self.system.serial)
-        for p in range(self.system.n):
-            target[p] = source[p]
-
-    @ti.func
     def start(self, dt):
         """Before the integrator: remember the positions, let each constraint prepare."""
         if ti.static(self.uses_x_start):
-            self._copy(self.system.x, self.x_start)
+            copy(self.system.x, self.x_start, self.system.serial)
         for c in ti.static(self.constraints):
             c.start(dt)
 
@@ -246,7 +242,7 @@ class ConstraintSolver:
     @ti.func
     def project_all(self, dt, iterations, tolerance):
         """Every pass, friction and the velocity fix, in one serial kernel (a compiled frame)."""
-        self._copy(self.system.x, self.x_free)
+        copy(self.system.x, self.x_free, self.system.serial)
         used = 0
         for _ in range(iterations):
             self.relax(dt)
@@ -259,10 +255,6 @@ class ConstraintSolver:
     # -- Python-level ----------------------------------------------------------------
 
     @ti.kernel
-    def _copy_kernel(self, source: ti.template(), target: ti.template()):
-        self._copy(source, target)
-
-    @ti.kernel
     def _fix_velocities(self, x: ti.template(), v: ti.template(), inv_dt: float):
         # v += (x_projected - x_free) / dt
         ti.loop_config(serialize=self.system.serial)
@@ -270,13 +262,13 @@ class ConstraintSolver:
             v[p] += (x[p] - self.x_free[p]) * inv_dt
 
     def begin_step(self, system, t: float, dt: float) -> None:
-        self._copy_kernel(system.x, self.x_start)
+        copy_fields(system.x, self.x_start, system.serial)
         for constraint in self.constraints:
             constraint.begin_step(system, t, dt)
 
     def project(self, system, dt: float) -> None:
         """Every pass from Python, stopping early at the tolerance; then friction and the velocity fix."""
-        self._copy_kernel(system.x, self.x_free)
+        copy_fields(system.x, self.x_free, system.serial)
         for k in range(self.iterations):
             for constraint in self.constraints:
                 constraint.project(system, dt)

@@ -160,7 +160,7 @@ class Kinematics:
         self.paths = list(paths)
         self.dtype = dtype
         m = max(len(self.paths), 1)
-        # fields, not kernel arguments: vector-typed arguments would freeze their precision at import
+        # fields, not kernel arguments (see sandbox.kernels, rule 1)
         self.rot = ti.Matrix.field(3, 3, dtype, (2, m))
         self.off = ti.Vector.field(3, dtype, (2, m))
         self._empty = np.zeros((2, 1, 12), dtype=np.float32 if dtype == ti.f32 else np.float64)

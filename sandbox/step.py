@@ -31,6 +31,8 @@ force terms: each contributes ``ti.func`` s, and this module only orders them.
 
 import taichi as ti
 
+from .kernels import copy
+
 __all__ = ["CompiledStep", "UNROLLED_PASSES"]
 
 #: in step mode, up to this many relaxation passes (without a tolerance) run in the step's second launch
@@ -83,7 +85,7 @@ class CompiledStep:
     def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, iterations: ti.i32,
                tolerance: float, hand: ti.i32, k0: ti.i32, n_hand: ti.i32,
                sx: float, sy: float, sz: float, gx: float, gy: float, gz: float):
-        # (the hand's points as scalars: vector-typed arguments would freeze their precision at import)
+        # (the hand's points as scalars: see sandbox.kernels, rule 1)
         ti.loop_config(serialize=True)
         for k in range(steps):
             self._integrate(poses, k, t0 + k * dt, dt)
@@ -99,7 +101,7 @@ class CompiledStep:
               sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
         self._integrate(poses, k, t, dt)
         if ti.static(self.has_constraints):
-            self.solver._copy(self.system.x, self.solver.x_free)
+            copy(self.system.x, self.solver.x_free, self.system.serial)
         else:
             if hand >= 0:
                 self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)

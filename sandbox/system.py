@@ -24,6 +24,7 @@ import taichi as ti
 
 from . import runtime
 from .build import BENDING, SHEAR, STRUCTURAL, SystemArrays
+from .kernels import copy
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
 
@@ -533,8 +534,8 @@ class ParticleSystem:
 
     @ti.kernel
     def _measure_into(self, count: ti.i32, out: ti.types.ndarray()):
-        # (non-finite values in x and v, kinetic, gravitational, spring energy) in one launch; an
-        # ndarray, not a vector return type, which would freeze its precision at import
+        # (non-finite values in x and v, kinetic, gravitational, spring energy) in one launch, into an
+        # ndarray (see sandbox.kernels, rule 1)
         gravity = ti.Vector([self._env[0], self._env[1], self._env[2]])
         bad, kinetic, potential, spring = 0, 0.0, 0.0, 0.0
         for p in self.x:
@@ -585,7 +586,7 @@ class ParticleSystem:
 
     @ti.kernel
     def _set_particle(self, p: ti.i32, px: float, py: float, pz: float, vx: float, vy: float, vz: float):
-        # scalars, not vector arguments: a vector type would freeze its precision at import
+        # scalars, not vector arguments (see sandbox.kernels, rule 1)
         self.x[p] = ti.Vector([px, py, pz])
         self.v[p] = ti.Vector([vx, vy, vz])
 
@@ -595,9 +596,8 @@ class ParticleSystem:
 
     @ti.kernel
     def copy_state(self, x_from: ti.template(), v_from: ti.template(), x_to: ti.template(), v_to: ti.template()):
-        for p in x_from:
-            x_to[p] = x_from[p]
-            v_to[p] = v_from[p]
+        copy(x_from, x_to, self.serial)
+        copy(v_from, v_to, self.serial)
 
 
 @ti.data_oriented

@@ -1,0 +1,55 @@
+"""Taichi kernel helpers, and the Taichi 1.7 workarounds the project's kernels follow, stated once.
+
+The rules (each was a bug or a measured slowdown here before it was a rule):
+
+1. **Vector-typed kernel arguments and return types freeze their precision when the module is
+   imported** (``ti.types.vector(3, float)`` is resolved then, not when ``ti.init`` chooses f32 or
+   f64). Kernels therefore take scalars (``px: float, py: float, pz: float``), ndarrays
+   (``ti.types.ndarray()``) or fields, and return results through an ndarray argument.
+2. **Small loops run serially on the CPU.** Launching a parallel loop there costs tens of
+   microseconds, more than a small system's whole loop; each particle loop is preceded by
+   ``ti.loop_config(serialize=system.serial)`` (the force loops by ``system.serial_forces``). The
+   call has to stand right before its loop in the kernel, so it cannot be factored into a helper.
+3. **Only a kernel's outermost loops run in parallel.** A loop nested in a runtime loop is
+   serial, which is why a compiled frame serialises its substep loop and why step mode unrolls
+   relaxation passes at compile time (:mod:`sandbox.step`).
+4. **One SNode tree per simulation.** Taichi crashes beyond about 512 trees, and every field
+   allocated after the first kernel launch starts a new one: allocate inside
+   :func:`sandbox.runtime.batch`.
+5. **No NaN test by comparison**: ``x != x`` is not one in Taichi 1.7; use ``ti.math.isnan`` and
+   ``ti.math.isinf`` (see ``ParticleSystem._measure_into``).
+6. **Taichi scope knows no ``is``, no generator expressions and no data-oriented objects in
+   ``ti.static``**: decide such things in Python (a list of terms, a flag) before compiling.
+7. **A Python value read in a kernel is a compile-time constant**: runtime parameters live in
+   fields (gravity, drag, wind) or are kernel arguments (``dt``).
+
+Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
+the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
+"""
+
+import numpy as np
+import taichi as ti
+
+__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields"]
+
+#: numbers in a packed pose: R (3 x 3, row-major) then the offset
+POSE_SIZE = 12
+
+
+def pack_pose(rotation, offset) -> np.ndarray:
+    """``(R, d)`` as one row of :data:`POSE_SIZE` numbers (R row-major, then ``d``)."""
+    return np.concatenate([np.asarray(rotation, dtype=np.float64).reshape(9), np.asarray(offset, dtype=np.float64)])
+
+
+@ti.func
+def copy(source: ti.template(), target: ti.template(), serial: ti.template()):
+    """``target[p] = source[p]`` for every element (fields of the same shape)."""
+    ti.loop_config(serialize=serial)
+    for p in range(source.shape[0]):
+        target[p] = source[p]
+
+
+@ti.kernel
+def copy_fields(source: ti.template(), target: ti.template(), serial: ti.template()):
+    """:func:`copy` as a kernel of its own (from Python)."""
+    copy(source, target, serial)
