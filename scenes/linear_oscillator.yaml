@@ -1,0 +1,24 @@
+# The linear oscillator: the lecture's stability facts, to the tolerance of theory.
+#
+# A 1 kg particle on a long spring (rest length 100 m, ks = 100 N/m, no damping, no gravity)
+# released 10 cm from rest, so w = sqrt(ks / m) = 10 rad/s. The long spring keeps the force
+# linear: a short one folds over once a growing amplitude carries the particle past its anchor
+# (see PHYSICS.md). Theory: symplectic Euler and both Verlets are stable for dt < 2 / w = 0.2 s,
+# RK4 for dt < 2 sqrt(2) / w = 0.283 s; explicit Euler, midpoint and RK2 gain energy at every dt
+# (by 1 + (w dt)^2 and 1 + (w dt)^4 / 4 a step).
+#
+# Try: cloth-sandbox stability scenes/linear_oscillator.yaml --duration 400;
+# --set bodies.0.springs.0.kd=16 (explicit Euler's limit appears: dt < kd / ks = 0.16 s);
+# --sweep bodies.0.springs.0.ks=100,400,1600 (stiffer springs, smaller steps: 2 / sqrt(ks)).
+name: linear oscillator
+dt: 0.01
+integrator: symplectic_euler
+gravity: [0.0, 0.0, 0.0]
+bodies:
+  - type: particles
+    particles:
+      - {position: [0.0, 0.0, 0.0], pinned: true}
+      - {position: [100.1, 0.0, 0.0], mass: 1.0}
+    springs:
+      - {i: 0, j: 1, ks: 100.0, kd: 0.0, rest_length: 100.0}
+camera: {position: [100.0, 0.3, 1.2], target: [100.0, 0.0, 0.0]}
