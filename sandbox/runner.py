@@ -9,21 +9,8 @@ simulated time runs at the scene's rate whatever the display does; with a
 that cannot keep up makes the viewer say so (:attr:`Runner.behind`) instead of
 silently slowing time down.
 
-A backend is any object with these methods:
-
-``open(runner)``
-    Called once before the first frame.
-``is_open() -> bool``
-    False ends the run (the user closed the window).
-``show(runner)``
-    Present the current state: draw and handle input, or encode a frame.
-``diverged(runner, error) -> bool``
-    The step raised :class:`~sandbox.Diverged`; the last finite state is
-    restored and the runner paused. Return True to carry on (a window shows
-    the message), False to end the run with the error.
-``close(runner, completed)``
-    Called once at the end; ``completed`` is False after an error or an
-    interrupt (a video backend then discards its partial file).
+A backend is any object with the methods of :class:`Backend` (the window,
+the video file and the null backend).
 """
 
 from __future__ import annotations
@@ -31,13 +18,36 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from typing import Protocol, runtime_checkable
 
 import taichi as ti
 
 from .interaction import Interaction
 from .simulation import Diverged, Simulation
 
-__all__ = ["Runner", "substeps_per_frame", "frame_dt"]
+__all__ = ["Runner", "Backend", "substeps_per_frame", "frame_dt"]
+
+
+@runtime_checkable
+class Backend(Protocol):
+    """Where a :class:`Runner`'s frames go: the viewer backend protocol."""
+
+    def open(self, runner: "Runner") -> None:
+        """Called once before the first frame."""
+
+    def is_open(self) -> bool:
+        """False ends the run (the user closed the window, the video has its frames)."""
+
+    def show(self, runner: "Runner") -> None:
+        """Present the current state: draw and handle input, or encode a frame."""
+
+    def diverged(self, runner: "Runner", error) -> bool:
+        """The step raised :class:`~sandbox.Diverged`; the last finite state is restored and the runner
+        paused. Return True to carry on (a window shows the message), False to end the run with it."""
+
+    def close(self, runner: "Runner", completed: bool) -> None:
+        """Called once at the end; ``completed`` is False after an error or an interrupt (a video
+        backend then discards its partial file)."""
 
 
 def substeps_per_frame(fps: float, dt: float, frame: int | None = None) -> int:
@@ -66,7 +76,7 @@ class Runner:
 
     Args:
         simulation: what to run.
-        backend: where frames go (see the module docstring).
+        backend: where frames go (a :class:`Backend`).
         fps: frames per second of the display or video.
         frames: stop after showing this many frames; None runs until the
             backend closes.
@@ -81,6 +91,9 @@ class Runner:
     def __init__(self, simulation: Simulation, backend, fps: float = 60.0, frames: int | None = None,
                  adaptive: bool = False):
         self.simulation = simulation
+        if not isinstance(backend, Backend):
+            missing = [m for m in ("open", "is_open", "show", "diverged", "close") if not hasattr(backend, m)]
+            raise TypeError(f"{type(backend).__name__} is not a viewer backend: it lacks {', '.join(missing)}")
         self.backend = backend
         self.fps = float(fps)
         #: the display may show every m-th frame of ``fps`` (see :meth:`follow_display`)

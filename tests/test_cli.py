@@ -232,3 +232,15 @@ def test_the_command_line_starts_without_taichi_so_ctrl_c_at_start_up_is_handled
     assert out.split() == ["False", "False"]
     assert sandbox.Simulation.__module__ == "sandbox.simulation"   # names still load on first use
     assert {"Simulation", "register_integrator", "Evaluate"} <= set(dir(sandbox))
+
+
+def test_a_runner_refuses_an_object_that_is_not_a_backend():
+    class Half:
+        def open(self, runner):
+            pass
+
+        def show(self, runner):
+            pass
+
+    with pytest.raises(TypeError, match="Half is not a viewer backend: it lacks is_open, diverged, close"):
+        Runner(_pendulum(), Half(), fps=50)
