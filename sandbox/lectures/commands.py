@@ -52,6 +52,11 @@ def add_commands(sub, overrides, positive) -> None:
     lecture.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
     lecture.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
     add_batch_options(lecture)
+    single = argparse.ArgumentParser(add_help=False)  # one scene, one integrator
+    single.add_argument("scene", nargs="?", type=Path, help="scene file (YAML); default: the built-in cape")
+    single.add_argument("--integrator", metavar="NAME", help="integrator id instead of the scene's")
+    single.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
+    single.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
 
     stability = sub.add_parser(
         "stability", parents=[lecture, overrides], help="the largest stable dt of each integrator",
@@ -113,12 +118,11 @@ def add_commands(sub, overrides, positive) -> None:
     compare.set_defaults(func=_compare)
 
     residual = sub.add_parser(
-        "residual", parents=[overrides], help="relaxation residual: Gauss-Seidel vs Jacobi",
+        "residual", parents=[single, overrides], help="relaxation residual: Gauss-Seidel vs Jacobi",
         description="Plot the constraint residual (the largest violation) against the relaxation passes of "
                     "one step, from the scene's state at --at, and over time for the scene's pass count; "
                     "Gauss-Seidel and Jacobi side by side. Needs matplotlib for the plot: "
                     "pip install 'cloth-sandbox[plots]'.")
-    residual.add_argument("scene", nargs="?", type=Path, help="scene file (YAML); default: the built-in cape")
     residual.add_argument("-o", "--output", type=Path, metavar="OUT.png",
                           help="the plot (default: residual.png, or none when only --csv is given)")
     residual.add_argument("--csv", type=Path, metavar="FILE.csv", help="the numbers: method, kind, x, residual")
@@ -128,29 +132,22 @@ def add_commands(sub, overrides, positive) -> None:
                           help="passes of the passes curve: 0..K (40)")
     residual.add_argument("--duration", type=positive(float), default=3.0, metavar="S",
                           help="simulated seconds of the curve over time (3)")
-    residual.add_argument("--integrator", metavar="NAME", help="integrator id instead of the scene's")
-    residual.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
-    residual.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
     residual.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
     residual.set_defaults(func=_residual)
 
     export = sub.add_parser(
-        "export", parents=[overrides], help="write the simulated mesh per frame (OBJ, USD)",
+        "export", parents=[single, overrides], help="write the simulated mesh per frame (OBJ, USD)",
         description="Simulate a scene and write its meshes for a renderer elsewhere: --format obj writes "
                     "one OBJ per frame into a folder (normals, UVs for the checker, springs of particle "
                     "bodies as lines), --format usd one USD file with a time sample per frame (needs "
                     "usd-core: pip install 'cloth-sandbox[usd]').")
-    export.add_argument("scene", nargs="?", type=Path, help="scene file (YAML); default: the built-in cape")
     export.add_argument("-o", "--output", type=Path, metavar="DIR|FILE.usd",
                         help="obj: a new or empty folder (default: the scene's name); usd: the file "
                              "(default: the scene's name with .usd)")
     export.add_argument("--format", choices=("obj", "usd"), default="obj", help="obj (default) or usd")
-    export.add_argument("--integrator", metavar="NAME", help="integrator id instead of the scene's")
-    export.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
     export.add_argument("--duration", type=positive(float), default=6.0, metavar="S", help="simulated seconds (6)")
     export.add_argument("--fps", type=positive(float, most=1000), default=30.0, metavar="N",
                         help="frames per second (30)")
-    export.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
     export.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
     export.add_argument("--overwrite", action="store_true",
                         help="obj: use a folder that is not empty (its frame_*.obj are replaced)")
