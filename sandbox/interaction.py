@@ -98,7 +98,9 @@ class Interaction:
     # -- pins ---------------------------------------------------------------------
 
     @ti.kernel
-    def _hold(self, p: ti.i32, inv_mass: ti.template(), v: ti.template(), w: float, keep_velocity: ti.i32):
+    def _set_inverse_mass(self, p: ti.i32, inv_mass: ti.template(), v: ti.template(), w: float,
+                          keep_velocity: ti.i32):
+        # pins (w = 0, at rest), frees (w = 1 / m) or releases (keeping the hand's velocity) particle p
         inv_mass[p] = w
         if not keep_velocity:
             v[p] *= 0.0
@@ -119,7 +121,7 @@ class Interaction:
             self._restore_inv_mass = free_inv_mass if self._restore_inv_mass == 0.0 else 0.0
             return self._restore_inv_mass == 0.0
         pinned = not self.is_pinned(p)
-        self._hold(p, system.inv_mass, system.v, 0.0 if pinned else free_inv_mass, 0)
+        self._set_inverse_mass(p, system.inv_mass, system.v, 0.0 if pinned else free_inv_mass, 0)
         # Verlet and friends carry the particle's old motion in their history
         self.simulation.integrator.reset()
         return pinned
@@ -132,7 +134,7 @@ class Interaction:
             self.release()
         system = self.simulation.system
         self._restore_inv_mass = float(system.inv_mass[p])
-        self._hold(p, system.inv_mass, system.v, 0.0, 0)
+        self._set_inverse_mass(p, system.inv_mass, system.v, 0.0, 0)
         self.grabbed = p
         self._held_from = self.position(p)
         self.target = self._held_from.copy()
@@ -148,7 +150,7 @@ class Interaction:
         if self.grabbed is None:
             return
         system = self.simulation.system
-        self._hold(self.grabbed, system.inv_mass, system.v, self._restore_inv_mass,
+        self._set_inverse_mass(self.grabbed, system.inv_mass, system.v, self._restore_inv_mass,
                    self._restore_inv_mass > 0.0)
         self.grabbed, self.target, self._held_from = None, None, None
 
