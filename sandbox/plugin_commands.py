@@ -113,7 +113,13 @@ def _check_cmd(args) -> int:
             return EXIT_USAGE
     precisions = ("f64", "f32") if args.precision == "both" else (args.precision,)
     kind, cls, rows = check(args.plugin, params, args.internal, precisions)
-    print(f"{kind} {cls.name or cls.__name__} ({cls.__module__}.{cls.__qualname__}): {cls.describe()}")
+    import inspect
+
+    try:
+        where = f"{inspect.getsourcefile(cls)}:{inspect.getsourcelines(cls)[1]}"
+    except (OSError, TypeError):
+        where = f"{cls.__module__}.{cls.__qualname__}"
+    print(f"{kind} '{cls.name or cls.__name__}' ({where}): {cls.describe()}")
     print(format_table(rows))
     failed = [r.name for r in rows if r.passed is False]
     total = sum(r.seconds for r in rows)

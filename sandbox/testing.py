@@ -492,13 +492,15 @@ def check_integrator(integrator, params: dict | None = None, precisions=("f64", 
         if precision != "f64":
             continue
 
+        declared = bench(spec).integrator.evaluations  # (an instance may set it from its parameters)
+
         def evaluations():
             counted = evaluations_per_step(cls, params)
             if counted is None:
                 return None, "not countable (a Once stage evaluates forces itself)"
-            return counted == cls.evaluations, f"{counted}"
+            return counted == declared, f"{counted}"
 
-        rows.append(_run_check("evaluations per step", f"{cls.evaluations} (declared)", evaluations))
+        rows.append(_run_check("evaluations per step", f"{declared} (declared)", evaluations))
 
         def energy():
             lo, hi = energy_extremes(spec, w_dt=0.1, steps=2000)

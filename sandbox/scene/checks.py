@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import difflib
 import inspect
+import json
 import math
 from typing import Any
 
@@ -155,7 +156,7 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
                            f"not {method} (set relaxation.method to {cls.methods[0]})"))
         if model is not None:
             try:
-                params = model.model_validate(params)
+                params = _validate_params(model, params)
             except ValidationError as exc:
                 for error in exc.errors():
                     known = ["type", *sorted(name for name in model.model_fields if name != "type")]
@@ -165,6 +166,16 @@ def _constraint_issues(constraints: list[tuple[int, ConstraintSpec]], bodies: li
         if cls is not None and bodies is not None:
             issues += [(("constraints", k, *loc), message) for loc, message in cls.check_scene(params, bodies)]
     return issues
+
+
+def _validate_params(model, params: dict):
+    """A plugin's parameters validated as the JSON they are: YAML lists are JSON arrays, which a strict
+    model accepts for a ``tuple[float, float, float]`` (in Python mode strict wants a tuple object)."""
+    try:
+        text = json.dumps(params, allow_nan=True)
+    except (TypeError, ValueError):  # not plain data (a Python caller's object): Python mode
+        return model.model_validate(params)
+    return model.model_validate_json(text)
 
 
 def _limit_issues(scene: Scene, data, precision: str | None, limits: Limits) -> list[tuple[tuple, str]]:
