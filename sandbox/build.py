@@ -54,6 +54,8 @@ class SystemArrays:
     bodies: list[BodyLayout] = field(default_factory=list)
     #: (global particle indices, motion spec) of every pin group or particle that moves
     moving_pins: list[tuple[np.ndarray, Any]] = field(default_factory=list)
+    #: (S,) the strain (|d| - l0) / l0 past which each spring breaks; inf: never (None: no spring tears)
+    tear_at: np.ndarray | None = None
 
 
 def cloth_grid(body: ClothBody) -> np.ndarray:
@@ -114,7 +116,8 @@ def cloth_triangles(nx: int, ny: int) -> np.ndarray:
 def build_arrays(scene: Scene) -> SystemArrays:
     """Flatten the bodies of ``scene`` into global particle and spring arrays."""
     pos, vel, mass, pinned = [], [], [], []
-    springs, rest, ks, kd, strain, family = [], [], [], [], [], []
+    springs, rest, ks, kd, strain, family, tear = [], [], [], [], [], [], []
+    never = lambda value: np.inf if value is None else value
     bodies: list[BodyLayout] = []
     moving: list[tuple[np.ndarray, Any]] = []
     n_particles = n_springs = 0
@@ -133,6 +136,7 @@ def build_arrays(scene: Scene) -> SystemArrays:
             ks.append(np.array([s.ks for s in body.springs], dtype=np.float64))
             kd.append(np.array([s.kd for s in body.springs], dtype=np.float64))
             strain.append(np.array([s.model == "strain" for s in body.springs], dtype=bool))
+            tear.append(np.array([never(s.tear_at) for s in body.springs], dtype=np.float64))
             family.append(np.full(len(pairs), EXPLICIT))
             layout = BodyLayout(b, "particles", body.name or f"body{b}", n_particles, len(p),
                                 n_springs, len(pairs))
@@ -154,6 +158,7 @@ def build_arrays(scene: Scene) -> SystemArrays:
             ks.append(np.array([params[f].ks for f in fams], dtype=np.float64))
             kd.append(np.array([params[f].kd for f in fams], dtype=np.float64))
             strain.append(np.array([params[f].model == "strain" for f in fams], dtype=bool))
+            tear.append(np.array([never(params[f].tear_at) for f in fams], dtype=np.float64))
             family.append(fams)
             layout = BodyLayout(b, "cloth", body.name or f"cloth{b}", n_particles, len(p), n_springs,
                                 len(pairs), (nx, ny), cloth_triangles(nx, ny) + n_particles)
@@ -164,4 +169,5 @@ def build_arrays(scene: Scene) -> SystemArrays:
         n_springs += layout.spring_count
     cat = np.concatenate
     return SystemArrays(cat(pos), cat(vel), cat(mass), cat(pinned), cat(springs).reshape(-1, 2).astype(np.int32),
-                        cat(rest), cat(ks), cat(kd), cat(strain), cat(family).astype(np.int32), bodies, moving)
+                        cat(rest), cat(ks), cat(kd), cat(strain), cat(family).astype(np.int32), bodies, moving,
+                        tear_at=cat(tear).reshape(-1))

@@ -136,6 +136,8 @@ class SpringSpec(_Spec):
     kd: NonNegativeFloat = Field(0.0, description="damping coefficient [N s/m]")
     rest_length: PositiveFloat | None = Field(None, description="rest length [m]; default: initial distance")
     model: SpringModel = Field("hooke", description="hooke: ks (|d| - l0); strain: ks (|d| - l0) / l0")
+    tear_at: PositiveFloat | None = Field(None, description="the spring breaks for good once its strain "
+                                          "(|d| - l0) / l0 exceeds this (0.5: stretched to 1.5 l0)")
 
 
 class ParticlesBody(_Spec):
@@ -151,6 +153,8 @@ class SpringFamily(_Spec):
     ks: PositiveFloat = Field(description="stiffness [N/m] (hooke) or [N] (strain)")
     kd: NonNegativeFloat = Field(0.0, description="damping coefficient [N s/m]")
     model: SpringModel = Field("hooke", description="hooke: ks (|d| - l0); strain: ks (|d| - l0) / l0")
+    tear_at: PositiveFloat | None = Field(None, description="the spring breaks for good once its strain "
+                                          "(|d| - l0) / l0 exceeds this (0.5: stretched to 1.5 l0)")
 
 
 class ClothSprings(_Spec):
