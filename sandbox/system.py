@@ -96,6 +96,11 @@ def _set_record(records: ti.template(), at, values: ti.template(), row):
     records[at].kd, records[at].k_scale = values[row, 2], values[row, 3]
 
 
+def _same(a, b) -> bool:
+    """``a is b`` for ``ti.static`` (Taichi scope has no ``is``)."""
+    return a is b
+
+
 def is_fused_term(term) -> bool:
     """True if ``term`` defines the ``ti.func`` :meth:`ForceTerm.acceleration` (compiled steps inline it)."""
     return getattr(type(term), "acceleration", None) is not None
@@ -187,6 +192,17 @@ class ParticleSystem:
         self.adj_start = ti.field(ti.i32, n + 1)
         self.adj = ti.field(ti.i32, max(2 * self.n_csr_springs, 1))
         self._scales = (1.0, 1.0)
+        # tearing: 1 for an intact spring, 0 for a broken one, by global spring index; each spring's
+        # breaking length squared; and where each force-path spring finds its index (only if a spring tears)
+        tear_at = arrays.tear_at if arrays.tear_at is not None else np.full(self.n_springs, np.inf)
+        #: True if some spring has a ``tear_at`` (the force passes then check and skip broken springs)
+        self.tearing = bool(np.isfinite(tear_at).any())
+        self._tear_at = tear_at
+        t = self.n_springs if self.tearing else 1
+        self.spring_alive = ti.field(fp, max(t, 1))
+        self._break_length2 = ti.field(fp, max(t, 1))
+        self._grid_id = ti.field(ti.i32, (self.n if self.tearing and self.grids else 1, len(GRID_OFFSETS) // 2))
+        self._csr_id = ti.field(ti.i32, max(self.n_csr_springs, 1) if self.tearing else 1)
         runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
 
     # -- runtime parameters -----------------------------------------------------
@@ -280,6 +296,8 @@ class ParticleSystem:
         base = self.n + 1 + max(2 * count, 1)
         topology[base:base + self.n_loose, 0] = self._loose_index
         grid = fp(self._grid_table().reshape(-1, 4))
+        if self.tearing and what & (STATE | TOPOLOGY):
+            self._upload_tearing(what)
         self._load(what, state, ends, fp(values), csr_ends, fp(csr_values), topology, grid,
                    self._csr is not self.springs)
 
@@ -319,6 +337,47 @@ class ParticleSystem:
             base = self.n + 1 + ti.max(2 * self.n_csr_springs, 1)
             for k in range(self.n_loose):
                 self._loose[k] = topology[base + k, 0]
+
+    def _upload_tearing(self, what: int) -> None:
+        """Every spring intact (STATE); breaking lengths and the force paths' spring indices (TOPOLOGY)."""
+        a = self.arrays
+        grid_id = np.full((self._grid_id.shape[0], len(GRID_OFFSETS) // 2), -1, dtype=np.int32)
+        if what & TOPOLOGY and self.grids:
+            lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(a.springs)}
+            for body in self.grids:
+                nx, ny = body.grid
+                for k in range(nx * ny):
+                    i, j = k % nx, k // nx
+                    for h in range(len(GRID_OFFSETS) // 2):
+                        di, dj, _ = GRID_OFFSETS[2 * h]
+                        if 0 <= i + di < nx and 0 <= j + dj < ny:
+                            p, q = body.first_particle + k, body.first_particle + k + dj * nx + di
+                            grid_id[p, h] = lookup.get((p, q), lookup.get((q, p), -1))
+        breaking = self.to_float(np.square(a.rest_lengths * (1.0 + self._tear_at)))
+        csr_id = np.ascontiguousarray(self._csr_index[:max(self.n_csr_springs, 1)], dtype=np.int32)
+        if not len(csr_id):
+            csr_id = np.zeros(1, np.int32)
+        self._load_tearing(what, breaking, grid_id, csr_id)
+
+    @ti.kernel
+    def _load_tearing(self, what: ti.i32, breaking: ti.types.ndarray(), grid_id: ti.types.ndarray(),
+                      csr_id: ti.types.ndarray()):
+        if what & STATE:
+            for s in range(self.n_springs):
+                self.spring_alive[s] = 1.0
+        if what & TOPOLOGY:
+            for s in range(self.n_springs):
+                self._break_length2[s] = breaking[s]
+            for p, h in ti.ndrange(grid_id.shape[0], grid_id.shape[1]):
+                self._grid_id[p, h] = grid_id[p, h]
+            for s in range(self.n_csr_springs):
+                self._csr_id[s] = csr_id[s]
+
+    def broken_springs(self) -> np.ndarray:
+        """Global indices of the springs that broke (``tear_at``), ascending (a copy, when asked)."""
+        if not self.tearing:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(self.spring_alive.to_numpy()[:self.n_springs] == 0)
 
     def scale_springs(self, ks_scale: float = 1.0, kd_scale: float = 1.0) -> None:
         """Every spring's stiffness and damping set to its scene value times these factors."""
@@ -416,7 +475,8 @@ class ParticleSystem:
         term; zero for pinned particles. ``x``, ``v``, ``a`` are fields of the
         shape of :attr:`x` (the integrator's own trial fields).
         """
-        self._spring_pass(FORCE, x, v, x, v, a, t)
+        # springs break only on the state itself, never at an integrator's trial state
+        self._spring_pass(FORCE, x, v, x, v, a, t, ti.static(self.tearing and _same(x, self.x)))
 
     @ti.func
     def force_differential(self, x, v, dx, dv, df, t, definite: ti.template()):
@@ -429,18 +489,21 @@ class ParticleSystem:
         ``definite`` (compile time) keeps the position part symmetric negative semi-definite (see
         :meth:`_spring_differential`); without it the product is the exact Jacobian's.
         """
-        self._spring_pass(ti.static(DEFINITE if definite else DIFFERENTIAL), x, v, dx, dv, df, t)
+        self._spring_pass(ti.static(DEFINITE if definite else DIFFERENTIAL), x, v, dx, dv, df, t, False)
 
     @ti.func
-    def _spring_pass(self, mode: ti.template(), x, v, dx, dv, out, t):
+    def _spring_pass(self, mode: ti.template(), x, v, dx, dv, out, t, tear: ti.template()):
         # the springs' forces (mode FORCE: out = accelerations) or their change (out = force differential),
         # each spring evaluated once and gathered per particle, without atomics
         if ti.static(self.n_csr_springs > 0):
             ti.loop_config(serialize=self.serial_forces)
             for s in range(self.n_csr_springs):
                 spring = self._csr[s]
-                self.spring_force[s] = self._pair(mode, spring.rest, spring.ks * spring.k_scale, spring.kd,
-                                                  x, v, dx, dv, spring.i, spring.j, x[spring.i], v[spring.i])
+                f = self._pair(mode, spring.rest, spring.ks * spring.k_scale, spring.kd,
+                               x, v, dx, dv, spring.i, spring.j, x[spring.i], v[spring.i])
+                if ti.static(self.tearing):
+                    f *= self._intact(self._csr_id[s], x[spring.i], x[spring.j], tear)
+                self.spring_force[s] = f
         for g in ti.static(range(len(self.grids))):
             nx, ny = ti.static(self.grids[g].grid)
             first = ti.static(self.grids[g].first_particle)
@@ -463,6 +526,8 @@ class ParticleSystem:
                     if 0 <= i + di < nx and 0 <= j + dj < ny:
                         f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
                                        x, v, dx, dv, p, p + dj * nx + di, xp, vp)
+                        if ti.static(self.tearing):
+                            f *= self._intact(self._grid_id[p, h], xp, x[p + dj * nx + di], tear)
                     self._grid_force[p, h] = f
             # ... then each particle gathers its twelve: +f from its own, -f from its neighbours'
             ti.loop_config(serialize=self.serial_forces)
@@ -490,6 +555,18 @@ class ParticleSystem:
                     else:
                         f -= self.spring_force[-s - 1]
                 self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
+
+    @ti.func
+    def _intact(self, s, xi, xj, tear: ti.template()):
+        """1 for an intact spring ``s`` (global index), 0 for a broken one. With ``tear`` (the force
+        pass on the state), a spring stretched past ``(1 + tear_at) l0`` breaks here, for good: its
+        force stops on both ends at once, so momentum is kept. Each spring has one writer."""
+        alive = self.spring_alive[s]
+        if ti.static(tear):
+            if alive > 0 and (xj - xi).norm_sqr() > self._break_length2[s]:
+                alive = 0.0
+                self.spring_alive[s] = 0.0
+        return alive
 
     @ti.func
     def _finish_particle(self, mode: ti.template(), x, v, dx, dv, out, p, f, t):
@@ -548,7 +625,10 @@ class ParticleSystem:
         for s in range(count):
             record = self.springs[s]
             stretch = (self.x[record.j] - self.x[record.i]).norm() - record.rest
-            spring += 0.5 * record.ks * record.k_scale * stretch * stretch
+            energy = 0.5 * record.ks * record.k_scale * stretch * stretch
+            if ti.static(self.tearing):
+                energy *= self.spring_alive[s]   # a broken spring stores nothing
+            spring += energy
         out[0], out[1], out[2], out[3] = ti.cast(bad, ti.f64), kinetic, potential, spring
 
     def _measure(self, count: int) -> np.ndarray:
