@@ -244,3 +244,19 @@ def test_a_runner_refuses_an_object_that_is_not_a_backend():
 
     with pytest.raises(TypeError, match="Half is not a viewer backend: it lacks is_open, diverged, close"):
         Runner(_pendulum(), Half(), fps=50)
+
+
+def test_the_video_progress_bar_counts_frames_on_a_terminal_and_is_silent_elsewhere():
+    import io
+
+    from sandbox.viewer.video import Progress
+
+    terminal, pipe = io.StringIO(), io.StringIO()
+    bars = [Progress(10, enabled=True, stream=terminal), Progress(10, stream=pipe)]   # a StringIO is no tty
+    for bar in bars:
+        bar.restart()
+        for k in range(1, 11):
+            bar.update(k)
+        bar.finish()
+    assert " 3/10" in terminal.getvalue() and "10/10" in terminal.getvalue() and "frames" in terminal.getvalue()
+    assert pipe.getvalue() == ""

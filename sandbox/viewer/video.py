@@ -34,7 +34,6 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from fractions import Fraction
 from pathlib import Path
 
@@ -294,33 +293,43 @@ class _Encoder:
 
 
 class Progress:
-    """A one-line progress bar on stderr: frames, speed, ETA; silent when not a terminal."""
+    """The video's progress bar on stderr (rich: frames, speed, time left); silent when not a terminal.
+
+    (rich comes with Taichi; it redraws one line and degrades to nothing on a pipe, which a hand-written
+    bar did less well.)
+    """
 
     def __init__(self, total: int, enabled: bool | None = None, stream=None):
-        self.stream = stream or sys.stderr
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress as Bar, TextColumn, TimeRemainingColumn
+
+        stream = stream or sys.stderr
+        self.enabled = stream.isatty() if enabled is None else enabled
         self.total = max(total, 1)
-        self.enabled = self.stream.isatty() if enabled is None else enabled
-        self.start = time.perf_counter()
-        self._last = 0.0
+        self._bar = Bar(BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
+                        TextColumn("{task.fields[rate]}"), TimeRemainingColumn(),
+                        console=Console(file=stream, force_terminal=self.enabled or None),
+                        disable=not self.enabled, transient=False, auto_refresh=False)
+        self._task = self._bar.add_task("render", total=self.total, rate="")
+        self._started = False
+
+    def restart(self) -> None:
+        """Count speed and time left from now (after the first frame's compilation)."""
+        self._bar.reset(self._task, total=self.total, rate="")
 
     def update(self, done: int) -> None:
-        now = time.perf_counter()
-        if not self.enabled or (now - self._last < 0.1 and done < self.total):
+        if not self.enabled:
             return
-        self._last = now
-        speed = done / max(now - self.start, 1e-9)
-        eta = (self.total - done) / speed if speed > 0 else 0.0
-        width = 28
-        filled = int(width * done / self.total)
-        bar = "#" * filled + "-" * (width - filled)
-        self.stream.write(f"\r[{bar}] {done}/{self.total} frames  {speed:5.1f} fps  "
-                          f"ETA {int(eta) // 60}:{int(eta) % 60:02d} ")
-        self.stream.flush()
+        if not self._started:
+            self._bar.start()
+            self._started = True
+        speed = self._bar.tasks[0].speed
+        self._bar.update(self._task, completed=done, rate=f"{speed:5.1f} fps" if speed else "")
+        self._bar.refresh()
 
     def finish(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self._started:
+            self._bar.stop()
 
 
 _IMGUI_INI = Path("imgui.ini")
@@ -435,7 +444,7 @@ class ViewerVideo:
         self.renderer = SceneRenderer(sim)
         self.name = sim.scene.name or "scene"
         self.render(runner)  # imgui lays a new window out one frame late: draw a frame to throw away
-        self.progress.start = time.perf_counter()  # the speed and ETA are of the frames to come
+        self.progress.restart()  # the speed and time left are of the frames to come
 
     def is_open(self) -> bool:
         return True
