@@ -28,3 +28,4 @@ obstacles:
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.05}
 relaxation: {iterations: 10}
+camera: {position: [0.9, 1.88, 1.71], target: [0.1, 0.4, 0.0]}   # from above: the flat cloth and its drape over the box and the log both fill the view

@@ -27,3 +27,4 @@ obstacles:
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.05}
 relaxation: {iterations: 10}
+camera: {position: [0.83, 2.04, 1.79], target: [0.0, 0.5, 0.0]}   # from above the ball: the flat cloth and its drape both fill the view

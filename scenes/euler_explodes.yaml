@@ -20,4 +20,4 @@ bodies:
       - {position: [0.0, 0.3, 0.0], mass: 1.0}
     springs:
       - {i: 0, j: 1, ks: 1000.0, rest_length: 0.5}
-camera: {position: [0.0, 0.8, 3.0], target: [0.0, 0.8, 0.0]}
+camera: {position: [0.0, 0.65, 2.2], target: [0.0, 0.65, 0.0]}

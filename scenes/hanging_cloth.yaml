@@ -15,7 +15,7 @@
 name: hanging cloth
 dt: 0.002
 integrator: symplectic_euler
-drag: 0.001                 # [N s/m] per particle
+drag: 0.002                 # [N s/m] per particle: the still air damps the swing
 bodies:
   - type: cloth
     size: [1.0, 1.0]
@@ -33,3 +33,4 @@ bodies:
 constraints:
   - {type: distance, springs: [structural, shear], max_stretch: 0.1}
 relaxation: {iterations: 12}
+camera: {position: [0.77, 2.45, 2.37], target: [0.0, 1.15, 0.25]}   # from above the hands: the level start and the drape both fill the view

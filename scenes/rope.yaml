@@ -59,3 +59,4 @@ bodies:
 constraints:
   - {type: distance}
 relaxation: {iterations: 40}
+camera: {position: [1.45, 2.63, 0.57], target: [0.475, 1.5, 0.0], follow: true}   # follows the rope, from high up and to the side (a level rope crosses the view diagonally)

@@ -198,7 +198,7 @@ def _frame_buffer(size=(64, 48)):
         renderer.update()
         for _ in range(2):
             scene.set_camera(camera)
-            renderer.draw(scene, DrawOptions(), view, size[1])
+            renderer.draw(scene, DrawOptions(), view)
             canvas.set_background_color(BACKGROUND)
             canvas.scene(scene)
             buffer = window.get_image_buffer_as_numpy()

@@ -35,8 +35,10 @@ GRID_COLOUR = (0.45, 0.47, 0.46)
 KEY_LIGHT = ((-1.2, 2.0, 0.6), (0.80, 0.78, 0.74))
 FILL_LIGHT = ((1.5, 0.3, 0.2), (0.28, 0.30, 0.34))
 AMBIENT = (0.22, 0.22, 0.24)
-#: drawn radii [px] (constant on screen, so a lone particle is visible at any distance)
-PARTICLE_PX, LOOSE_PARTICLE_PX, PIN_PX, MARKER_PX = 2.5, 6.0, 4.0, 7.0
+#: drawn radii [px of a 720 px high frame, scaled with the frame] (constant on screen, so a lone
+#: particle is visible at any distance, and a thumbnail looks like the full-size video)
+PARTICLE_PX, LOOSE_PARTICLE_PX, PIN_PX, MARKER_PX = 2.5, 5.0, 4.0, 7.0
+REFERENCE_HEIGHT_PX = 720
 
 
 @dataclass
@@ -132,6 +134,14 @@ class SceneRenderer:
                                  else np.zeros(3, np.int32))
         self.triangles = ti.field(ti.i32, len(self.triangle_indices))
         self.triangles.from_numpy(self.triangle_indices)
+        # tearing: the spring along each triangle edge (corner k to the next); a triangle with a
+        # broken edge is collapsed to a point, so the mesh splits where the cloth tore
+        self.tearing = bool(getattr(system, "tearing", False)) and self.n_triangles > 0
+        self.edge_springs = ti.field(ti.i32, len(self.triangle_indices) if self.tearing else 1)
+        if self.tearing:
+            corners = self.triangle_indices.reshape(-1, 3)
+            edges = np.stack([corners, np.roll(corners, -1, axis=1)], axis=-1).reshape(-1, 2)
+            self.edge_springs.from_numpy(system.spring_index(edges))
         self.n_springs = system.n_springs
         self.spring_indices = (system.arrays.springs.reshape(-1).astype(np.int32) if self.n_springs
                                else np.zeros(2, np.int32))
@@ -259,6 +269,9 @@ class SceneRenderer:
             ti.loop_config(serialize=self.serial)
             for k in range(3 * self.n_triangles):
                 corner = self.triangles[k]
+                if ti.static(self.tearing):
+                    if self._torn(k - k % 3):
+                        corner = self.triangles[k - k % 3]   # all three corners on one point: not drawn
                 self.mesh_pos[self.n_obstacle_corners + k] = self.pos[corner]
                 self.mesh_normal[self.n_obstacle_corners + k] = self.normal[corner]
         count = 0
@@ -267,6 +280,16 @@ class SceneRenderer:
             if inv_mass[p] == 0:
                 self.pinned[ti.atomic_add(count, 1)] = self.pos[p]
         return count
+
+    @ti.func
+    def _torn(self, first):
+        alive = ti.static(self.simulation.system.spring_alive)
+        torn = False
+        for e in ti.static(range(3)):
+            s = self.edge_springs[first + e]
+            if s >= 0 and alive[s] == 0:
+                torn = True
+        return torn
 
     def update(self) -> None:
         """Read the simulation's current state into the draw fields (one kernel launch)."""
@@ -281,14 +304,13 @@ class SceneRenderer:
 
     # -- drawing ------------------------------------------------------------------------
 
-    def draw(self, scene, options: DrawOptions, camera, height_px: int, marker=None) -> None:
+    def draw(self, scene, options: DrawOptions, camera, marker=None) -> None:
         """Add the simulation to a ``ti.ui.Scene`` (call :meth:`update` first).
 
         Args:
             scene: the GGUI scene, camera already set.
             options: what to draw.
             camera: the :class:`~sandbox.viewer.camera.OrbitCamera` (the lights sit relative to it).
-            height_px: the view's height [px], for radii in pixels.
             marker: a point to highlight [m] (the particle under the mouse), or None.
         """
         forward, right, up = camera.basis()
@@ -297,7 +319,7 @@ class SceneRenderer:
         for (r, u, b), colour in (KEY_LIGHT, FILL_LIGHT):
             pos = eye + camera.distance * (r * right + u * up - b * forward)
             scene.point_light(pos=tuple(float(c) for c in pos), color=colour)
-        px = camera.metres_per_pixel(height_px)
+        px = camera.metres_per_pixel(REFERENCE_HEIGHT_PX)  # [m] per pixel of a 720 px frame
         # one draw call for the solid soup: the obstacles, then the cloths when shown
         cloth = self.n_triangles and options.mesh
         count = self.n_obstacle_corners + (3 * self.n_triangles if cloth else 0)

@@ -520,7 +520,7 @@ class ViewerVideo:
         self.camera.apply(self.ti_camera, self.size[0] / self.size[1])
         self.scene.set_camera(self.ti_camera)
         clock.lap("update")
-        self.renderer.draw(self.scene, self.options, self.camera, self.size[1])
+        self.renderer.draw(self.scene, self.options, self.camera)
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")

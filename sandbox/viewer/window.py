@@ -247,7 +247,7 @@ class ViewerWindow:
             marker = runner.interaction.target
         elif self._hover is not None:
             marker = runner.interaction.position(self._hover)
-        self.renderer.draw(self.scene, self.options, self.camera, self.size[1], marker)
+        self.renderer.draw(self.scene, self.options, self.camera, marker)
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")

@@ -1,0 +1,51 @@
+"""Every library scene's camera frames its moving subject: a real low-resolution render, read back.
+
+The cloth is found by its colour (the checker's red, blue or green hue: grey obstacles,
+the ground and its grid never match); a particle scene has no ground, so its subject is
+everything that is not background. In each frame, one a second over the first seconds of
+the default render, the subject must cover at least a quarter of the frame's height with
+its centre in the middle third of the frame.
+"""
+
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+import sandbox
+from sandbox.cli import main
+from sandbox.viewer.render import BACKGROUND
+
+SCENES = Path(__file__).resolve().parent.parent / "scenes"
+FRAMED = ["cape", "cloth_on_ground", "cloth_on_sphere", "curtain", "euler_explodes", "flag_in_wind",
+          "hanging_cloth", "rope", "single_spring", "stiff_cloth"]
+W, H = 256, 144
+
+
+def subject(image: np.ndarray, cloth: bool) -> np.ndarray:
+    f = image.astype(np.float32) / 255
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    if not cloth:
+        return np.abs(f - np.float32(BACKGROUND)).max(axis=-1) > 0.1
+    red = (r > 0.12) & (r > 1.6 * g) & (r > 1.6 * b)
+    blue = (b > 0.12) & (b > 1.5 * r) & (b > 1.25 * g)
+    green = (g > 0.12) & (g > 1.4 * r) & (g > 1.4 * b)
+    return red | blue | green
+
+
+@pytest.mark.parametrize("name", FRAMED)
+def test_the_camera_frames_the_moving_subject(name, tmp_path):
+    scene = SCENES / f"{name}.yaml"
+    cloth = any(body.type == "cloth" for body in sandbox.load_scene(scene).bodies)
+    main(["render", str(scene), "--frames", str(tmp_path), "--size", f"{W}x{H}", "--fps", "1",
+          "--duration", "3", "--quiet", "--no-caption"])   # euler_explodes stops where it diverges
+    frames = sorted(tmp_path.glob("*.png"))
+    assert frames
+    for path in frames:
+        ys, xs = np.nonzero(subject(iio.imread(path), cloth))
+        assert len(ys), f"{path.name}: the subject is not in view"
+        cover = (ys.max() - ys.min() + 1) / H
+        centre = ((xs.max() + xs.min()) / 2 / W, (ys.max() + ys.min()) / 2 / H)
+        assert cover >= 0.25, f"{path.name}: the subject covers {cover:.0%} of the height"
+        assert max(abs(centre[0] - 0.5), abs(centre[1] - 0.5)) <= 1 / 6, f"{path.name}: off centre at {centre}"
