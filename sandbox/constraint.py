@@ -35,7 +35,8 @@ class Constraint:
     The contract for implementers:
 
     1. Register with ``@sandbox.register_constraint("my_id")`` (or an entry
-       point in the group ``cloth_sandbox.constraints``).
+       point in the group ``cloth_sandbox.constraints``). An id that a built-in
+       or another plugin has is refused unless ``replace=True``.
     2. The constructor takes the constraint's scene parameters as keywords.
        Optionally set ``params_model`` to a pydantic model of them: scenes
        are then checked against it on load, with file positions in errors.
@@ -73,6 +74,11 @@ class Constraint:
        not fit the scene (an index out of range), so ``validate`` reports
        them with their line before anything is built. ``params`` is the
        validated ``params_model`` instance (the raw mapping without a model).
+    7. Never call ``ti.init`` or ``ti.reset`` and never end the process (raise
+       an exception: the command line reports it with the plugin's file and
+       line, exit code 5); use only the system's stable attributes (listed in
+       :class:`~sandbox.ParticleSystem`'s docstring) and allocate fields only
+       in ``bind``.
     """
 
     name: ClassVar[str] = ""

@@ -69,10 +69,12 @@ class Integrator:
     The contract for implementers:
 
     1. Register the class with ``@sandbox.register_integrator("my_id")`` (or an
-       entry point in the group ``cloth_sandbox.integrators``).
+       entry point in the group ``cloth_sandbox.integrators``). An id that a
+       built-in or another plugin has is refused unless ``replace=True``.
     2. Set the class attributes ``order`` (global order of accuracy) and
-       ``evaluations`` (acceleration evaluations per step), and give a docstring
-       whose first line describes the method.
+       ``evaluations`` (acceleration evaluations per step; an instance may set
+       its own from its parameters), and give a docstring whose first line
+       describes the method. ``cloth-sandbox check`` measures both.
     3. ``bind(system)`` is called once per system: call ``super().bind(system)``
        (it sets ``self.system``) and allocate every scratch field there.
     4. Describe one step of ``dt`` [s] in one of two ways:
@@ -98,11 +100,19 @@ class Integrator:
        the projection's displacement divided by ``dt`` to ``system.v``, which
        is exact for velocity-carrying methods. Methods that derive velocity
        from positions should derive it from ``system.x`` as it stands at the
-       start of the next step.
+       start of the next step. Pinned particles (``inv_mass == 0``) get a zero
+       acceleration and force differential, and the simulation puts pinned and
+       moving particles on their path after every step, so a method needs no
+       test for pins (but must not divide by ``mass``).
     7. In kernels, write particle loops as ``for p in range(system.n)``
        preceded by ``ti.loop_config(serialize=system.serial)`` and kernel
        arguments as ``dt: float`` (the run's precision). Launching a parallel
        loop on the CPU costs more than a small system's whole loop.
+    8. Never call ``ti.init`` or ``ti.reset`` (cloth-sandbox initialises Taichi
+       once; a plugin doing it at import is refused) and never end the process
+       (raise an exception: the command line reports it with the plugin's file
+       and line, exit code 5). Use only the system's stable attributes (listed
+       in :class:`~sandbox.ParticleSystem`'s docstring).
 
     Attributes:
         name: the registered id (set by the decorator).
