@@ -103,3 +103,9 @@ def test_a_scene_resolves_plugin_files_against_its_folder_and_says_where_it_look
     scene.write_text("dt: 0.001\nintegrator: ./ralston.py\nbodies: [{type: cloth, resolution: [3, 3]}]\n")
     assert main(["validate", str(scene)]) == 2
     assert f"plugin file not found: {tmp_path}/sub/ralston.py" in capsys.readouterr().out
+
+
+def test_a_missing_scene_file_gives_its_absolute_path(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["validate", "nothere.yaml"]) == 2
+    assert f"cannot read scene file {tmp_path}/nothere.yaml" in capsys.readouterr().out

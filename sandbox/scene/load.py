@@ -52,7 +52,8 @@ def load_scene(source: Scene | dict | str | Path, overrides=(), *, precision: st
             raise SceneError([SceneIssue(format_path(exc.path), exc.message, exc.file, exc.line,
                                          exc.column)]) from None
         except OSError as exc:
-            raise SceneError([SceneIssue("", f"cannot read scene file: {exc.strerror}", str(source))]) from None
+            raise SceneError([SceneIssue("", f"cannot read scene file {Path(source).absolute()}: {exc.strerror}",
+                                         str(source))]) from None
         data = doc.data
     else:
         data = _plain(source, limits.nesting)
