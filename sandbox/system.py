@@ -343,16 +343,15 @@ class ParticleSystem:
         a = self.arrays
         grid_id = np.full((self._grid_id.shape[0], len(GRID_OFFSETS) // 2), -1, dtype=np.int32)
         if what & TOPOLOGY and self.grids:
-            lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(a.springs)}
             for body in self.grids:
                 nx, ny = body.grid
-                for k in range(nx * ny):
-                    i, j = k % nx, k // nx
-                    for h in range(len(GRID_OFFSETS) // 2):
-                        di, dj, _ = GRID_OFFSETS[2 * h]
-                        if 0 <= i + di < nx and 0 <= j + dj < ny:
-                            p, q = body.first_particle + k, body.first_particle + k + dj * nx + di
-                            grid_id[p, h] = lookup.get((p, q), lookup.get((q, p), -1))
+                k = np.arange(nx * ny)
+                i, j = k % nx, k // nx
+                for h in range(len(GRID_OFFSETS) // 2):
+                    di, dj, _ = GRID_OFFSETS[2 * h]
+                    inside = (0 <= i + di) & (i + di < nx) & (0 <= j + dj) & (j + dj < ny)
+                    p = body.first_particle + k[inside]
+                    grid_id[p, h] = self.spring_index(np.stack([p, p + dj * nx + di], axis=1))
         breaking = self.to_float(np.square(a.rest_lengths * (1.0 + self._tear_at)))
         csr_id = np.ascontiguousarray(self._csr_index[:max(self.n_csr_springs, 1)], dtype=np.int32)
         if not len(csr_id):
@@ -372,6 +371,15 @@ class ParticleSystem:
                 self._grid_id[p, h] = grid_id[p, h]
             for s in range(self.n_csr_springs):
                 self._csr_id[s] = csr_id[s]
+
+    def spring_index(self, pairs) -> np.ndarray:
+        """The global index of the spring joining each particle pair of ``pairs`` (K, 2), either
+        order; -1 where none does (host side, for topology: the renderer's torn triangles)."""
+        if getattr(self, "_pair_lookup", None) is None:
+            self._pair_lookup = {(int(i), int(j)): k for k, (i, j) in enumerate(self.arrays.springs)}
+        lookup = self._pair_lookup
+        return np.array([lookup.get((int(i), int(j)), lookup.get((int(j), int(i)), -1)) for i, j in pairs],
+                        dtype=np.int32).reshape(-1)
 
     def broken_springs(self) -> np.ndarray:
         """Global indices of the springs that broke (``tear_at``), ascending (a copy, when asked)."""

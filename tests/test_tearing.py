@@ -3,7 +3,7 @@
 The right springs break (the weaker of two in series, at its strain; on the tear scene only
 the springs across the pull), momentum is kept at the break, a broken spring has no force
 and no energy, trial states of a multi-stage method break nothing, the grid and general
-paths agree, reset mends, and nothing is allocated per step.
+paths agree, reset mends, nothing is allocated per step, and the drawn mesh splits.
 """
 
 import numpy as np
@@ -72,10 +72,11 @@ def test_momentum_is_kept_at_the_break_and_a_broken_spring_is_gone():
 
 @pytest.fixture(scope="module")
 def torn():
+    """The tear scene after 2.5 s, and the count of SNode trees before and after the steps."""
     sim = sandbox.Simulation(SCENE)
     trees = impl.get_runtime().prog.get_snode_tree_size()
     sim.step(2500)
-    return sim, trees
+    return sim, (trees, impl.get_runtime().prog.get_snode_tree_size())
 
 
 def pieces(n, edges):
@@ -110,9 +111,25 @@ def test_the_tear_scene_splits_between_the_pulled_pin_groups(torn):
 
 
 def test_nothing_is_allocated_per_step(torn):
-    sim, trees = torn
+    sim, (before, after) = torn
     assert len(sim.system.broken_springs()) > 0
-    assert impl.get_runtime().prog.get_snode_tree_size() == trees
+    assert after == before
+
+
+def test_the_mesh_splits_where_the_cloth_tore(torn):
+    from sandbox.viewer.render import SceneRenderer
+
+    sim, _ = torn
+    renderer = SceneRenderer(sim)
+    renderer.update()
+    corners = renderer.mesh_pos.to_numpy()[renderer.n_obstacle_corners:].reshape(-1, 3, 3)
+    collapsed = np.all(corners == corners[:, :1], axis=(1, 2))
+    # a triangle is drawn exactly when all three of its edges' springs hold
+    edges = renderer.edge_springs.to_numpy().reshape(-1, 3)
+    assert np.all(edges >= 0)
+    torn_edge = np.isin(edges, sim.system.broken_springs()).any(axis=1)
+    assert 0 < torn_edge.sum() < len(edges) // 4
+    np.testing.assert_array_equal(collapsed, torn_edge)
 
 
 def test_grid_and_general_paths_break_the_same_springs():
