@@ -19,11 +19,12 @@ each particle moves by ``omega`` times the average of its active corrections
 SIGGRAPH 2014, sec. 4.2), gathered over a CSR adjacency (no atomics).
 """
 
+import typing
 from typing import Annotated, Literal, Union
 
 import numpy as np
 import taichi as ti
-from pydantic import BaseModel, ConfigDict, Field, Strict
+from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator
 
 from sandbox import Constraint, register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
@@ -45,6 +46,18 @@ class PairSelection(BaseModel):
     pairs: list[tuple[Annotated[int, Strict(), Field(ge=0)], Annotated[int, Strict(), Field(ge=0)]]] | None = Field(
         None, description="explicit particle pairs (global indices) instead of springs; "
                           "rest length: their initial distance")
+
+    @field_validator("springs", mode="before")
+    @classmethod
+    def _family_or_families(cls, value):
+        # one message for either form (a plain union would report what each member expected)
+        names = typing.get_args(Family)
+        if not isinstance(value, list) and value not in names:
+            raise ValueError(f"expected a spring family ({', '.join(names)}) or a list of them")
+        for name in value if isinstance(value, list) else []:
+            if name not in names:
+                raise ValueError(f"expected spring families ({', '.join(names)}); {name!r} is not one")
+        return value
 
 
 class DistanceParams(PairSelection):

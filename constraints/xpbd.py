@@ -28,11 +28,12 @@ The springs' own forces still act on constrained springs (stiffness
 to let the compliance alone set its stiffness.
 """
 
+import math
 from typing import Annotated, Literal, Union
 
 import numpy as np
 import taichi as ti
-from pydantic import Field, Strict, model_validator
+from pydantic import Field, Strict, field_validator, model_validator
 
 from sandbox import register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
@@ -59,6 +60,26 @@ class XPBDParams(PairSelection):
         description="compliance [m/N], the inverse stiffness (0: rigid): one number for every constrained "
                     "pair, or a mapping from spring family (structural, shear, bending, explicit) to its "
                     "compliance, which constrains those families only")
+
+    @field_validator("compliance", mode="before")
+    @classmethod
+    def _number_or_families(cls, value):
+        # one message for either form (a plain union would report what each member expected)
+        def fits(number):
+            return isinstance(number, (int, float)) and not isinstance(number, bool) and 0 <= number < math.inf
+
+        if isinstance(value, dict):
+            for family, number in value.items():
+                if family not in FAMILY_NAMES:
+                    raise ValueError(f"unknown spring family '{family}' in the compliance mapping; "
+                                     f"expected {', '.join(FAMILY_NAMES)}")
+                if not fits(number):
+                    raise ValueError(f"the compliance of '{family}' must be a finite number >= 0 [m/N], "
+                                     f"found {number!r}")
+        elif not fits(value):
+            raise ValueError("expected a compliance, a finite number >= 0 [m/N], or a mapping from spring "
+                             "family to compliance")
+        return value
 
     @model_validator(mode="after")
     def _families_once(self):

@@ -118,17 +118,21 @@ def test_compliance_per_family_and_body():
 
 @pytest.mark.parametrize("entry, key, message", [
     ({"compliance": {"structural": 1e-4}, "springs": "shear"}, "constraints[0]", "mapping's keys"),
-    ({"compliance": {"stretch": 1e-4}}, "constraints[0].compliance", "structural"),
-    ({"compliance": -1.0}, "constraints[0].compliance", ">= 0"),
+    ({"compliance": {"stretch": 1e-4}}, "constraints[0].compliance", "unknown spring family 'stretch'"),
+    ({"compliance": {"shear": "soft"}}, "constraints[0].compliance", "of 'shear' must be a finite number >= 0"),
+    ({"compliance": -1.0}, "constraints[0].compliance", ">= 0 [m/N], or a mapping from spring family"),
     ({}, "constraints[0].compliance", "required"),
+    ({"compliance": 1e-4, "springs": "stretch"}, "constraints[0].springs", "expected a spring family (all, "),
+    ({"compliance": 1e-4, "springs": ["shear", 3]}, "constraints[0].springs", "3 is not one"),
 ])
 def test_bad_xpbd_entries_name_their_key(entry, key, message):
     scene = chain_scene("xpbd")
     scene["constraints"] = [{"type": "xpbd", **entry}]
     with pytest.raises(SceneError) as info:
         load_scene(scene)
-    text = str(info.value)
-    assert key in text and message in text, text
+    assert len(info.value.issues) == 1, str(info.value)   # one message, not one per form of the key
+    issue = info.value.issues[0]
+    assert issue.path == key and message in issue.message, str(issue)
 
 
 def test_scene_soft_cloth_keeps_its_stretch_the_stiff_one_is_at_the_rigid_end():
