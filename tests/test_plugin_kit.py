@@ -166,3 +166,26 @@ def test_the_guide_lists_the_stable_system_attributes_and_every_example_verbatim
         assert f"```{fence}\n{(EXAMPLES / path).read_text()}```" in GUIDE, path
     readme = (EXAMPLES.parent.parent / "README.md").read_text()
     assert "(docs/plugins.md)" in readme
+
+
+# --------------------------------------------------------------------------- the scaffold
+
+
+@pytest.mark.parametrize("kind", ["integrator", "constraint"])
+def test_new_writes_a_plugin_a_scene_and_a_test_that_pass(kind, tmp_path, capsys):
+    import importlib.util
+
+    name = f"my_{kind}"
+    assert main(["new", kind, name, "--folder", str(tmp_path)]) == 0
+    files = [tmp_path / f"{name}.py", tmp_path / f"{name}.yaml", tmp_path / f"test_{name}.py"]
+    assert all(f.is_file() for f in files) and f"wrote {files[0]}" in capsys.readouterr().out
+    assert main(["validate", str(files[1])]) == 0            # the scene runs the plugin for a few steps
+    assert f"{files[1]}: ok" in capsys.readouterr().out
+    spec = importlib.util.spec_from_file_location(f"test_{name}", files[2])
+    tests = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tests)
+    for test in [getattr(tests, t) for t in dir(tests) if t.startswith("test_")]:
+        test()                                                # the generated pytest file's tests pass
+    assert main(["new", kind, name, "--folder", str(tmp_path)]) == 2   # never overwrites
+    assert "not overwriting" in capsys.readouterr().err
+    assert main(["new", kind, "Bad-Name", "--folder", str(tmp_path)]) == 2

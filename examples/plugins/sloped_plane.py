@@ -12,6 +12,7 @@ import taichi as ti
 from pydantic import BaseModel, ConfigDict, Field
 
 import sandbox
+from sandbox import runtime
 
 
 class SlopedPlaneParams(BaseModel):
@@ -42,7 +43,8 @@ class SlopedPlane(sandbox.Constraint):
     def bind(self, system, method="gauss_seidel", omega=1.0):
         super().bind(system, method, omega)    # sets self.system, self.method, self.omega
         self.plane = ti.field(system.dtype, 4)  # runtime values live in fields
-        self.plane.from_numpy(system.to_float([*self.normal, self.offset]))
+        values = system.to_float([*self.normal, self.offset])
+        runtime.write(lambda: self.plane.from_numpy(values))  # filled once every field is declared
 
     @ti.func
     def _depth(self, p):

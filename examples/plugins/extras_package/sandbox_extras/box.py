@@ -4,6 +4,7 @@ import taichi as ti
 from pydantic import BaseModel, ConfigDict, Field
 
 import sandbox
+from sandbox import runtime
 
 
 class BoxParams(BaseModel):
@@ -32,7 +33,8 @@ class Box(sandbox.Constraint):
     def bind(self, system, method="gauss_seidel", omega=1.0):
         super().bind(system, method, omega)
         self.corners = ti.Vector.field(3, system.dtype, 2)
-        self.corners.from_numpy(system.to_float([self.lower, self.upper]))
+        corners = system.to_float([self.lower, self.upper])
+        runtime.write(lambda: self.corners.from_numpy(corners))
 
     @ti.func
     def relax(self, dt):
