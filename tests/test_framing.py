@@ -49,3 +49,18 @@ def test_the_camera_frames_the_moving_subject(name, tmp_path):
         centre = ((xs.max() + xs.min()) / 2 / W, (ys.max() + ys.min()) / 2 / H)
         assert cover >= 0.25, f"{path.name}: the subject covers {cover:.0%} of the height"
         assert max(abs(centre[0] - 0.5), abs(centre[1] - 0.5)) <= 1 / 6, f"{path.name}: off centre at {centre}"
+
+
+def test_the_caption_is_legible_on_a_projector(tmp_path):
+    h = 720   # GGUI's own 13 px font would be 1.8 % of it
+    main(["render", str(SCENES / "cape.yaml"), "--frames", str(tmp_path), "--size", f"{2 * h}x{h}", "--fps", "1",
+          "--duration", "1", "--quiet"])
+    image = iio.imread(sorted(tmp_path.glob("*.png"))[0])
+    corner = image[round(0.82 * h):, : h].astype(int)           # the caption's lower-left box
+    text = (corner.min(axis=-1) > 200)                          # its near-white letters
+    rows = np.flatnonzero(text.any(axis=1))
+    assert len(rows), "no caption"
+    runs = np.split(rows, np.flatnonzero(np.diff(rows) > 1) + 1)   # one run of rows a line of text
+    assert len(runs) == 2
+    tallest = max(len(run) for run in runs)
+    assert tallest >= 0.03 * h, f"caption text {tallest} px high in a {h} px frame"

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import OrbitCamera
+from .caption import Caption
 from .render import BACKGROUND, DrawOptions, SceneRenderer, StageClock, image_into, scene_bounds
 
 __all__ = ["ViewerVideo", "ViewerNull", "OutputError", "Progress", "image_from_buffer", "image_into",
@@ -524,20 +525,18 @@ class ViewerVideo:
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")
-        if self.caption:
-            gui = self.window.get_gui()
-            w, h = self.size
-            box_w, box_h = min(0.98, 290 / w), min(0.5, 66 / h)
-            with gui.sub_window(self.name, 0.01, 0.99 - box_h, box_w, box_h) as panel:
-                panel.text(f"{sim.integrator_name}   dt = {sim.dt:g} s")
-                panel.text(f"t = {sim.time:6.2f} s")
-            clock.lap("caption")
         if out is None:
             out = np.empty((self.size[1], self.size[0], 3), np.uint8)
         buffer = self.window.get_image_buffer_as_numpy()  # GGUI renders here, then reads back
         clock.lap("render + readback")
         image_into(buffer, out)
         clock.lap("convert")
+        if self.caption:  # drawn into the frame: GGUI's 13 px font is too small for a projector
+            if not hasattr(self, "_caption"):
+                self._caption = Caption(self.size)
+            self._caption.draw(out, [f"{self.name}   {sim.integrator_name}   dt = {sim.dt:g} s",
+                                     f"t = {sim.time:6.2f} s"])
+            clock.lap("caption")
         return out
 
     # -- output ---------------------------------------------------------------------
