@@ -216,3 +216,24 @@ def test_frame_mode_step_mode_and_python_path_agree():
     assert np.abs(runs["python"][0][0] - x0).max() > 0.02   # it fell
     assert [run[1] for run in runs["python"]][:2] == [10, 20] and 1 < runs["python"][2][1] < 40
     assert runs["python"][2][2] <= 1e-7 < runs["python"][0][2]
+
+
+def test_residual_command_takes_substeps_and_iterations_and_skips_jacobi(tmp_path, monkeypatch, capsys):
+    import csv
+
+    import yaml
+
+    from sandbox.cli import main
+    from sandbox.lectures import residual
+
+    seen, study = [], residual.study
+    monkeypatch.setattr(residual, "study",
+                        lambda sim, *a, **k: seen.append((sim.dt, sim.solver.iterations)) or study(sim, *a, **k))
+    path, table = tmp_path / "chain.yaml", tmp_path / "residual.csv"
+    path.write_text(yaml.safe_dump(chain_scene("xpbd")))
+    assert main(["residual", str(path), "--substeps", "2", "--iterations", "3", "--at", "0.01",
+                 "--max-iterations", "4", "--duration", "0.01", "--csv", str(table)]) == 0
+    assert seen == [(pytest.approx(DT / 2), 3)]
+    assert "jacobi skipped: the scene's constraints offer only gauss_seidel" in capsys.readouterr().out
+    rows = list(csv.DictReader(table.open()))
+    assert {row["method"] for row in rows} == {"gauss_seidel"} and len(rows) > 5

@@ -133,6 +133,10 @@ def add_commands(sub, overrides, positive) -> None:
     residual.add_argument("--duration", type=positive(float), default=3.0, metavar="S",
                           help="simulated seconds of the curve over time (3)")
     residual.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
+    residual.add_argument("--substeps", type=positive(int), default=1, metavar="N",
+                          help="split every step of dt into N steps of dt / N ('small steps'; default 1)")
+    residual.add_argument("--iterations", type=positive(int), metavar="M",
+                          help="relaxation passes per step of the curve over time instead of the scene's")
     residual.set_defaults(func=_residual)
 
     export = sub.add_parser(
@@ -410,14 +414,19 @@ def _residual(args) -> int:
         if target is not None:
             check_output(target)
     base = list(args.overrides)
-    studies = []
+    studies, offered = [], METHODS
     for method in METHODS:
+        if method not in offered:  # e.g. xpbd: Gauss-Seidel only
+            print(f"{scene.name}: {method} skipped: the scene's constraints offer only {' and '.join(offered)}")
+            continue
         args.overrides = base + [f"relaxation.method={method}"]
         scene = _load(args)
         sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=args.integrator)
         if not sim.solver:
             raise SceneError([SceneIssue("constraints", "the scene has no position constraints to relax (add "
                                                         "a distance constraint or an obstacle)")])
+        offered = [m for m in METHODS if all(m in type(c).methods for c in sim.solver.constraints)]
+        _substeps_and_iterations(sim, args)
         studies.append(study(sim, args.at, args.max_iterations, args.duration))
     args.overrides = base
     for s in studies:
@@ -426,7 +435,7 @@ def _residual(args) -> int:
               f"{s.by_iterations[min(1, len(s.by_iterations) - 1)]:.3g} / {s.by_iterations[min(k, args.max_iterations)]:.3g} / "
               f"{s.by_iterations[-1]:.3g} m; over time with {k}: max {max(s.over_time):.3g} m")
     if output is not None:
-        plot(output, studies, f"{scene.name}: constraint residual, dt = {scene.dt:g} s")
+        plot(output, studies, f"{scene.name}: constraint residual, dt = {sim.dt:g} s")
         print(f"wrote {output}")
     if args.csv is not None:
         write_csv(args.csv, studies)
