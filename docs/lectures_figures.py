@@ -41,6 +41,16 @@ def last_frame(video: Path, png: Path) -> None:
     iio.imwrite(png, iio.imread(video, index=None)[-1])
 
 
+def small_steps() -> None:
+    """benchmarks/small_steps.py's table and plot (a script, not a command: it compares set-ups)."""
+    import subprocess
+
+    table = subprocess.run([sys.executable, "benchmarks/small_steps.py", "--plot", str(OUT / "small_steps.png")],
+                           check=True, capture_output=True, text=True).stdout
+    lines = [line for line in table.splitlines() if not line.startswith("wrote ")]
+    (OUT / "small_steps.txt").write_text("\n".join(lines).strip() + "\n")
+
+
 def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
@@ -56,7 +66,9 @@ def main() -> None:
               run("stability", SCENES / "linear_oscillator.yaml", "--duration", "400", "--integrators",
                   "symplectic_euler,rk4", "--sweep", "bodies.0.springs.0.ks=100,400,1600", "--jobs", "1")]
     (OUT / "stability.txt").write_text("\n\n".join(t.strip() for t in tables) + "\n")
-    for name in ("compare.png", "energy.png", "residual.png", "stability.txt"):
+    small_steps()
+    for name in ("compare.png", "energy.png", "residual.png", "stability.txt", "small_steps.png",
+                 "small_steps.txt"):
         print(f"wrote {OUT / name}")
 
 
