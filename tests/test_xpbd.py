@@ -237,3 +237,14 @@ def test_residual_command_takes_substeps_and_iterations_and_skips_jacobi(tmp_pat
     assert "jacobi skipped: the scene's constraints offer only gauss_seidel" in capsys.readouterr().out
     rows = list(csv.DictReader(table.open()))
     assert {row["method"] for row in rows} == {"gauss_seidel"} and len(rows) > 5
+
+
+def test_the_plugin_guide_shows_xpbd_verbatim():
+    import re
+
+    root = SCENES.parent
+    guide = (root / "docs" / "plugins.md").read_text()
+    section = guide.split("### 6. A constraint with state across passes: XPBD")[1].split("\n## ")[0]
+    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.DOTALL)
+    assert len(blocks) == 1 and "def relax(self, dt):" in blocks[0]
+    assert blocks[0] in (root / "constraints" / "xpbd.py").read_text()
