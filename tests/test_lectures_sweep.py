@@ -84,3 +84,10 @@ def test_bad_sweep_key_or_value_in_the_command(capsys):
     assert main(["stability", str(SPRING), "--sweep", "bodies.0.springs.0.ks=50,stiff"]) == 2
     err = capsys.readouterr().err
     assert "bodies[0].springs[0].ks: expected a number, found 'stiff'" in err and "ks=stiff" in err
+
+
+def test_ray_without_a_cluster_says_so(capsys, monkeypatch):
+    pytest.importorskip("ray", reason="Ray (the 'ray' extra) is not installed")
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    assert main(["stability", str(SPRING), "--integrators", "rk4", "--sweep", "dt=1e-3,2e-3", "--ray", "auto"]) == 4
+    assert "--ray auto: cannot reach a Ray cluster" in capsys.readouterr().err

@@ -237,7 +237,13 @@ def _on_ray(payloads, address: str, tick):
 
     ray = require("ray", "ray", "--ray")
     if not ray.is_initialized():
-        ray.init(address=address, log_to_driver=False)
+        try:
+            ray.init(address=address, log_to_driver=False)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            from ..viewer.video import OutputError
+
+            raise OutputError(f"--ray {address}: cannot reach a Ray cluster there ({exc}); start one with "
+                              "'ray start --head', or give its address (ray://HOST:10001 or HOST:6379)") from None
     remote = ray.remote(run_one)
     refs = [remote.remote(*payload) for payload in payloads]
     pending = list(refs)
