@@ -88,11 +88,8 @@ def add_commands(sub, overrides, positive) -> None:
     energy.add_argument("--samples", type=positive(int), default=400, metavar="N",
                         help="samples per integrator (400)")
     energy.add_argument("--precision", choices=PRECISIONS, default="f64", help="float precision (default f64)")
-    energy.add_argument("--substeps", type=positive(int), default=1, metavar="N",
-                        help="split every step of dt into N steps of dt / N ('small steps'; default 1)")
-    energy.add_argument("--iterations", type=positive(int), metavar="M",
-                        help="relaxation passes per step instead of the scene's (with --substeps: "
-                             "N substeps x M iterations against 1 x N M at the same passes)")
+    _add_substeps_and_iterations(energy, positive, "relaxation passes per step instead of the scene's (with "
+                                 "--substeps: N substeps x M iterations against 1 x N M at the same passes)")
     energy.set_defaults(func=_energy)
 
     from ..cli import _size
@@ -133,10 +130,8 @@ def add_commands(sub, overrides, positive) -> None:
     residual.add_argument("--duration", type=positive(float), default=3.0, metavar="S",
                           help="simulated seconds of the curve over time (3)")
     residual.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
-    residual.add_argument("--substeps", type=positive(int), default=1, metavar="N",
-                          help="split every step of dt into N steps of dt / N ('small steps'; default 1)")
-    residual.add_argument("--iterations", type=positive(int), metavar="M",
-                          help="relaxation passes per step of the curve over time instead of the scene's")
+    _add_substeps_and_iterations(residual, positive, "relaxation passes per step of the curve over time "
+                                 "instead of the scene's")
     residual.set_defaults(func=_residual)
 
     export = sub.add_parser(
@@ -241,6 +236,12 @@ def _energy(args) -> int:
             write_csv(csv_path, series)
             print(f"wrote {csv_path}")
     return EXIT_OK
+
+
+def _add_substeps_and_iterations(parser, positive, iterations_help: str) -> None:
+    parser.add_argument("--substeps", type=positive(int), default=1, metavar="N",
+                        help="split every step of dt into N steps of dt / N ('small steps'; default 1)")
+    parser.add_argument("--iterations", type=positive(int), metavar="M", help=iterations_help)
 
 
 def _substeps_and_iterations(sim, args) -> None:
