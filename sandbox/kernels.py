@@ -23,6 +23,14 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
 7. **A Python value read in a kernel is a compile-time constant**: runtime parameters live in
    fields (gravity, drag, wind) or are kernel arguments (``dt``).
 
+8. **Compiling spends half its time formatting source positions.** Taichi's frontend writes a
+   debug message with the source line and a caret underline (through ``textwrap``) for every
+   name it visits, again for every inlined copy of a ``ti.func`` and every ``ti.static``
+   unrolling: a cape frame with RK4 formats 130,000 of them for 3,800 distinct positions.
+   :func:`memoise_source_positions` (applied by :func:`sandbox.runtime.init`) keeps each distinct
+   message, keyed by everything it is made of, which made an integrator switch with a warm
+   offline cache 2-3x faster (benchmarks/switch_rate.py).
+
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 """
@@ -30,7 +38,7 @@ the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 import numpy as np
 import taichi as ti
 
-__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields"]
+__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -53,3 +61,37 @@ def copy(source: ti.template(), target: ti.template(), serial: ti.template()):
 def copy_fields(source: ti.template(), target: ti.template(), serial: ti.template()):
     """:func:`copy` as a kernel of its own (from Python)."""
     copy(source, target, serial)
+
+
+def memoise_source_positions() -> bool:
+    """Make Taichi's frontend format each source position's debug message once (rule 8).
+
+    The message is a function of the file, the function, its line offset and indentation, the
+    node's kind and span and the source lines it covers; those are the cache key, so the text is
+    the same as Taichi's own (an edited and reloaded plugin gets new messages). Returns False where
+    this Taichi has no such method (another version), which is then left alone.
+    """
+    try:
+        from taichi.lang.ast.ast_transformer_utils import ASTTransformerContext
+    except ImportError:
+        return False
+    original = getattr(ASTTransformerContext, "get_pos_info", None)
+    if original is None:
+        return False
+    if getattr(original, "_memoised", False):
+        return True
+    cache: dict = {}
+
+    def get_pos_info(self, node):
+        first, last = node.lineno, getattr(node, "end_lineno", None) or node.lineno
+        key = (self.file, self.func.func.__name__, self.lineno_offset, self.indent, type(node).__name__,
+               first, last, node.col_offset, getattr(node, "end_col_offset", None),
+               tuple(self.src[first - 1:last]))
+        text = cache.get(key)
+        if text is None:
+            text = cache[key] = original(self, node)
+        return text
+
+    get_pos_info._memoised = True
+    ASTTransformerContext.get_pos_info = get_pos_info
+    return True

@@ -8,6 +8,8 @@ import warnings
 
 import taichi as ti
 
+from .kernels import memoise_source_positions
+
 __all__ = ["ARCHS", "PRECISIONS", "BackendError", "init", "current", "float_type"]
 
 ARCHS = ("cpu", "gpu", "cuda", "vulkan", "metal")
@@ -68,6 +70,7 @@ def init(arch: str = "cpu", precision: str = "f32") -> str:
         ti.reset()
         _current = None
         generation += 1
+    memoise_source_positions()   # compiling twice as fast (see sandbox.kernels, rule 8)
     got = _start(available, precision)
     _current = (arch, precision)
     if arch == "gpu" and got in ("x64", "arm64") and available != [ti.cpu]:
