@@ -57,10 +57,10 @@ wind:                         # a gusty breeze across the carousel; the viewer's
   coupling: 0.8               # [1/s]
   gust: 0.6
   gust_frequency: 0.5         # [Hz]
-camera:                       # follows the runner round the carousel, looking from behind and above
-  position: [1.5, 2.75, 2.0]
-  target: [0.0, 1.4, 0.3]
-  follow: true
+camera:                       # rides along with the runner, looking at the cape from behind and above
+  position: [1.1, 2.3, 2.1]
+  target: [0.0, 1.02, 0.25]
+  follow: torso
 constraints:
   - {type: distance, springs: structural, max_stretch: 0.04}
 relaxation: {iterations: 6}   # residual ~1 mm; 10 passes cost a third more per step

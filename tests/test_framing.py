@@ -64,3 +64,11 @@ def test_the_caption_is_legible_on_a_projector(tmp_path):
     assert len(runs) == 2
     tallest = max(len(run) for run in runs)
     assert tallest >= 0.03 * h, f"caption text {tallest} px high in a {h} px frame"
+
+
+def test_a_camera_follows_only_an_obstacle_the_scene_has():
+    scene = {"dt": 0.01, "bodies": [{"type": "cloth", "resolution": [4, 4]}],
+             "obstacles": [{"type": "sphere", "name": "ball", "radius": 0.1}]}
+    assert sandbox.load_scene({**scene, "camera": {"follow": "ball"}}).camera.follow == "ball"
+    with pytest.raises(sandbox.SceneError, match=r"camera.follow: no obstacle is named 'bal' \(named obstacles: 'ball'\)"):
+        sandbox.load_scene({**scene, "camera": {"follow": "bal"}})

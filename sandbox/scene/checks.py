@@ -21,7 +21,17 @@ def _semantic_issues(scene: Scene, data: dict) -> list[tuple[tuple, str]]:
     written = data.get("integrator", scene.integrator.name)   # for the key path of an error: id or mapping
     integrator = scene.integrator.name if isinstance(written, str) else scene.integrator
     return _checks(list(enumerate(scene.bodies)), integrator, list(enumerate(scene.constraints)),
-                   list(scene.bodies), scene.relaxation.method)
+                   list(scene.bodies), scene.relaxation.method) + _camera_issues(scene)
+
+
+def _camera_issues(scene: Scene) -> list[tuple[tuple, str]]:
+    follow = scene.camera.follow if scene.camera is not None else False
+    names = [o.name for o in scene.obstacles if o.name]
+    if isinstance(follow, str) and follow not in names:
+        known = ", ".join(repr(n) for n in names) or "none has a name"
+        return [(("camera", "follow"), f"no obstacle is named {follow!r} (named obstacles: {known}); "
+                                       f"true follows the particles")]
+    return []
 
 
 def _partial_semantic_issues(data: dict, errors: list[dict]) -> list[tuple[tuple, str]]:

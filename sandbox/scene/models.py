@@ -346,8 +346,9 @@ class CameraSpec(_Spec):
     position: Vec3 | None = Field(None, description="eye position [m]; default: in front of the scene")
     target: Vec3 | None = Field(None, description="the point looked at [m]; default: the scene's centre")
     fov: Annotated[float, Strict(), Field(gt=0, lt=180)] = Field(45.0, description="vertical field of view [deg]")
-    follow: Bool = Field(False, description="move with the centre of the particles (a subject that travels, "
-                                            "like the cape's runner): the camera keeps its offset and direction")
+    follow: Bool | str = Field(False, description="true: move with the centre of the particles (a subject "
+                               "that travels), keeping the offset and the direction; an obstacle's name: "
+                               "ride along with it, turning as it turns (the cape's runner)")
 
 
 class WindSpec(_Spec):

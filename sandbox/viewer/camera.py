@@ -34,8 +34,8 @@ class OrbitCamera:
     pitch: float = 0.0
     fov: float = 45.0
     shift: float = 0.0
-    #: the point the camera moves with (see :meth:`track`), None until the first call
-    tracked: np.ndarray | None = None
+    #: the pose the camera moves with (see :meth:`track`), None until the first call
+    tracked: tuple | None = None
 
     @classmethod
     def framing(cls, lo, hi, spec=None) -> OrbitCamera:
@@ -81,12 +81,20 @@ class OrbitCamera:
         """Size of a pixel at the target's depth [m]: draws a radius in pixels."""
         return 2 * self.distance * math.tan(math.radians(self.fov) / 2) / max(height_px, 1)
 
-    def track(self, point) -> None:
-        """Move with ``point`` [m] (a following camera): the target keeps its offset from it."""
+    def track(self, point, rotation=None) -> None:
+        """Move with ``point`` [m] (a following camera): the target keeps its offset from it.
+
+        With a ``rotation`` (3x3, world from body) the camera rides along: the target turns with
+        the body about ``point``, and the view turns with the body's heading about +y.
+        """
         point = np.asarray(point, dtype=np.float64)
+        rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=np.float64)
         if self.tracked is not None:
-            self.target = self.target + (point - self.tracked)
-        self.tracked = point
+            last_point, last_rotation = self.tracked
+            turn = rotation @ last_rotation.T
+            self.target = point + turn @ (self.target - last_point)
+            self.yaw += math.atan2(turn[0, 2], turn[0, 0])  # the turn's angle about +y
+        self.tracked = (point, rotation)
 
     def orbit(self, dyaw: float, dpitch: float) -> None:
         """Turn about the target [rad]."""

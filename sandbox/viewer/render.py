@@ -302,6 +302,21 @@ class SceneRenderer:
         """The mean particle position [m] at the last :meth:`update`."""
         return self.centre_field[None].to_numpy().astype(np.float64)
 
+    def followed(self) -> tuple | None:
+        """What the scene's camera follows (``camera.follow``): ``(point, rotation or None)``, or None.
+
+        ``true``: the particles' centre; an obstacle's name: that obstacle's pose (a camera that
+        rides along with it).
+        """
+        spec = self.simulation.scene.camera
+        follow = spec.follow if spec is not None else False
+        if follow is True:
+            return self.centre(), None
+        if follow:
+            pose = next(o for o in self.obstacles if o.name == follow).pose_at(self.simulation.system.time)
+            return pose.center, pose.rotation
+        return None
+
     # -- drawing ------------------------------------------------------------------------
 
     def draw(self, scene, options: DrawOptions, camera, marker=None) -> None:

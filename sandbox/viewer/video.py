@@ -516,8 +516,9 @@ class ViewerVideo:
         """The current frame as ``height x width x 3`` uint8, into ``out`` if given."""
         sim, clock = runner.simulation, self.clock
         self.renderer.update()
-        if sim.scene.camera is not None and sim.scene.camera.follow:
-            self.camera.track(self.renderer.centre())
+        followed = self.renderer.followed()
+        if followed is not None:
+            self.camera.track(*followed)
         self.camera.apply(self.ti_camera, self.size[0] / self.size[1])
         self.scene.set_camera(self.ti_camera)
         clock.lap("update")

@@ -47,6 +47,7 @@ CONTROLS = (
     ("n", "single step (one frame) while paused"),
     ("r", "reset the scene and the panel's sliders (the camera stays)"),
     ("i", "next integrator (live, the cloth keeps moving)"),
+    ("u", "reload plugin files from disk (hot reload, the cloth keeps its state)"),
     ("p", "pin / unpin the particle under the mouse"),
     ("g", "wind on / off"),
     (" ".join(k for k, _, _ in RENDER_KEYS), " / ".join(label for _, _, label in RENDER_KEYS)),
@@ -235,10 +236,10 @@ class ViewerWindow:
         self.camera.shift = self._view_shift()
         clock.lap("input")
         self.renderer.update()
-        if runner.simulation.scene.camera is not None and runner.simulation.scene.camera.follow:
-            centre = self.renderer.centre()
-            self.camera.track(centre)
-            self.home.track(centre)  # c puts the camera back where it follows from now
+        followed = self.renderer.followed()
+        if followed is not None:
+            self.camera.track(*followed)
+            self.home.track(*followed)  # c puts the camera back where it follows from now
         self.camera.apply(self.ti_camera, self._aspect())
         self.scene.set_camera(self.ti_camera)
         clock.lap("update")
@@ -335,6 +336,7 @@ class ViewerWindow:
             "n": lambda runner: runner.request_step(),
             "r": self.reset,
             "i": self._next_integrator,
+            "u": self._reload_plugins,
             "p": self._toggle_pin,
             "g": self._toggle_wind,
             "c": lambda runner: self.reset_camera(),
@@ -412,14 +414,27 @@ class ViewerWindow:
     def _next_integrator(self, runner) -> None:
         import sandbox
 
+        from ..reload import switch_integrator
+
         names = sandbox.integrators()
         current = runner.simulation.integrator_name
         following = names[(names.index(current) + 1) % len(names)] if current in names else names[0]
-        try:
-            runner.set_integrator(following)
+        try:  # tried on one step: a plugin that fails to compile or run leaves the previous one running
+            switch_integrator(runner.simulation, following)
             self._message = ""
         except Exception as exc:  # a broken third-party plugin must not close the window
             self._message = f"cannot switch to '{following}': {exc}"
+
+    # -- hot reload (sandbox/reload.py): plugin files read again, the integrator re-selected ----------
+
+    def _reload_plugins(self, runner) -> None:
+        """``u``: every loaded plugin file from disk again; a failure keeps the old code and says why."""
+        from ..reload import reload_plugins
+
+        try:
+            self._message = reload_plugins(runner.simulation)
+        except Exception as exc:  # the window stays open with the previous integrator
+            self._message = f"reload failed, the previous code runs on: {exc}"
 
     # -- panel ----------------------------------------------------------------------
 
@@ -455,6 +470,8 @@ class ViewerWindow:
                 self.reset(runner)
             if w.button("next integrator (i)"):
                 self._next_integrator(runner)
+            if w.button("reload plugins (u)"):
+                self._reload_plugins(runner)
             if w.button("scene dt"):
                 sim.dt = self.initial["dt"]
             dt_ms = w.slider("dt [ms]", sim.dt * 1e3, self.dt_range[0] * 1e3, self.dt_range[1] * 1e3, columns)
