@@ -23,6 +23,8 @@ __all__ = ["Registry", "PluginError", "PluginInfo", "FILE_MODULE_PREFIX"]
 
 #: a plugin file is imported as the module ``FILE_MODULE_PREFIX + <hash of its absolute path>``
 FILE_MODULE_PREFIX = "cloth_sandbox_plugin_"
+#: "file <path>" while a plugin file runs: the origin of what it registers, in either registry
+_loading_origin: str | None = None
 
 
 class PluginError(LookupError):
@@ -70,7 +72,6 @@ class Registry:
         self._scanned_entry_points = False
         self._shadowed: list[str] = []          # entry points that clash with a built-in's name
         self._checked: set[type] = set()        # classes that passed the contract checks
-        self._loading_origin: str | None = None
 
     # -- registration -------------------------------------------------------------
 
@@ -91,7 +92,7 @@ class Registry:
                 raise TypeError(f"{cls!r} is not a subclass of {self.base.__name__}")
             self._scan_entry_points()
             target = f"{cls.__module__}:{cls.__qualname__}"
-            origin = self._loading_origin or f"registered in {cls.__module__}"
+            origin = _loading_origin or f"registered in {cls.__module__}"
             held = self._holder(name)
             lazy = name in self._lazy and _same_class(self._lazy[name][0], target)
             if held is not None and not _same_class(held[0], target):
@@ -226,7 +227,13 @@ class Registry:
                                  if attr and cls is None else ""))
         return self.get(cls)
 
-    def _load_file(self, path: str, attr: str, reload: bool = False):
+    def reload_file(self, path: str) -> None:
+        """Execute the plugin file at ``path`` again: what it registers replaces its old classes (the
+        viewer's hot reload). On an error the module that worked stays, and a :class:`PluginError` says why."""
+        self._load_file(path, "", reload=True, pick=False)
+
+    def _load_file(self, path: str, attr: str, reload: bool = False, pick: bool = True):
+        global _loading_origin
         from .plugin_checks import guarded_import
 
         file = Path(path).expanduser().absolute()
@@ -247,7 +254,7 @@ class Registry:
             module = importlib.util.module_from_spec(spec)
             previous = sys.modules.get(module_name)
             sys.modules[module_name] = module
-            self._loading_origin = f"file {file}"
+            _loading_origin = f"file {file}"
             try:
                 with guarded_import(f"cannot load {self.kind} plugin {file}", (str(file),)):
                     spec.loader.exec_module(module)
@@ -258,7 +265,9 @@ class Registry:
                     sys.modules[module_name] = previous
                 raise
             finally:
-                self._loading_origin = None
+                _loading_origin = None
+        if not pick:
+            return module
         if attr:
             cls = getattr(module, attr, None)
             if not isinstance(cls, type):

@@ -347,7 +347,8 @@ def test_every_key_and_button_does_something(display, tmp_path):
         v.wait_for(lambda s: s["panel"])
 
         tested = {"left drag", "right drag", "w / s", "space", "n", "r", "i", "p", "g", "c", "h", "esc",
-                  " ".join(k for k, _, _ in RENDER_KEYS)}
+                  " ".join(k for k, _, _ in RENDER_KEYS),
+                  "u"}  # u (hot reload): tests/test_hot_reload.py
         assert {k for k, _ in CONTROLS} <= tested, "a control is advertised but not tested"
         key("Escape")
         v.proc.communicate(timeout=30)
