@@ -138,32 +138,13 @@ def test_the_entry_point_package_installs_and_both_plugins_run(installed_extras)
 GUIDE = (EXAMPLES.parent.parent / "docs" / "plugins.md").read_text()
 
 
-def markdown(text: str) -> str:
-    """A docstring's reST as the guide writes it: ``x`` and :class:`~a.B` become `x` and `B`."""
-    text = re.sub(r":(?:class|meth|func|mod):`~?([^`]+)`", lambda m: "`" + m.group(1).split(".")[-1] + "`", text)
-    return " ".join(text.replace("``", "`").split())
+def test_the_guide_copies_the_contracts_attributes_and_examples_from_their_sources():
+    from sandbox.plugin_docs import render
 
-
-@pytest.mark.parametrize("cls,heading", [(sandbox.Integrator, "## The integrator contract (I1–I8)"),
-                                         (sandbox.Constraint, "## The constraint contract (C1–C7)")])
-def test_the_guide_states_the_contracts_of_the_docstrings(cls, heading):
-    import inspect
-
-    items = inspect.cleandoc(cls.__doc__).split("The contract for implementers:")[1].split("Attributes:")[0]
-    section = GUIDE.split(heading)[1].split("\n## ")[0]
-    assert markdown(items) in " ".join(section.split())
-    assert len(re.findall(r"^\d+\. ", items.strip(), flags=re.MULTILINE)) == int(heading[-2])
-
-
-def test_the_guide_lists_the_stable_system_attributes_and_every_example_verbatim():
-    import inspect
-
-    stable = inspect.cleandoc(sandbox.ParticleSystem.__doc__).split("Stable attributes (plugin API):")[1]
-    assert markdown(inspect.cleandoc(stable.split("Args:")[0])) in " ".join(GUIDE.split())
-    for path in ["ralston.py", "leapfrog.py", "fixed_point_euler.py", "sloped_plane.py",
-                 "extras_package/pyproject.toml", "extras_package/sandbox_extras/kutta.py"]:
-        fence = "toml" if path.endswith(".toml") else "python"
-        assert f"```{fence}\n{(EXAMPLES / path).read_text()}```" in GUIDE, path
+    assert render(GUIDE) == GUIDE, "docs/plugins.md is stale: run python -m sandbox.plugin_docs"
+    for item in ("## The integrator contract (I1–I", "## The constraint contract (C1–C", "```text\nn, n_springs",
+                 "<!-- generated: file examples/plugins/sloped_plane.py -->"):
+        assert item in GUIDE
     readme = (EXAMPLES.parent.parent / "README.md").read_text()
     assert "(docs/plugins.md)" in readme
 
