@@ -218,47 +218,64 @@ class Collision(Constraint, ForceTerm):
                 self.push[p] = 0.0
                 self.contact[p] = -1
 
+    # each particle is pushed out of each obstacle on its own: the projection is particle-local
+    particle_local = True
+
     @ti.func
     def relax(self, dt):
-        x, w = ti.static(self.system.x, self.system.inv_mass)
         for o in ti.static(range(self.count)):
             if ti.static(self.projecting[o]):
-                margin = self.margin[o]
                 ti.loop_config(serialize=self.system.serial)
                 for p in range(self.system.n):
-                    if w[p] > 0:
-                        nd = self._distance(o, self._body(o, x[p]))
-                        depth = margin - nd[3]
-                        if depth > 0:  # out along the normal, onto the margin
-                            x[p] += self._world(o, depth * ti.Vector([nd[0], nd[1], nd[2]]))
-                            if ti.static(self.has_friction):
-                                self.push[p] += depth
-                                self.contact[p] = o
+                    self._project(o, p)
+
+    @ti.func
+    def relax_particle(self, p, dt):
+        for o in ti.static(range(self.count)):
+            if ti.static(self.projecting[o]):
+                self._project(o, p)
+
+    @ti.func
+    def _project(self, o: ti.template(), p):
+        x = ti.static(self.system.x)
+        if self.system.inv_mass[p] > 0:
+            nd = self._distance(o, self._body(o, x[p]))
+            depth = self.margin[o] - nd[3]
+            if depth > 0:  # out along the normal, onto the margin
+                x[p] += self._world(o, depth * ti.Vector([nd[0], nd[1], nd[2]]))
+                if ti.static(self.has_friction):
+                    self.push[p] += depth
+                    self.contact[p] = o
 
     @ti.func
     def finish(self, dt, x_start: ti.template()):
-        x = ti.static(self.system.x)
         if ti.static(self.has_friction):  # (contacts are recorded only with friction)
             ti.loop_config(serialize=self.system.serial)
             for p in range(self.system.n):
-                touched = self.contact[p]
-                for o in ti.static(range(self.count)):
-                    if touched == o and self.friction[o] > 0:
-                        q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                self.finish_particle(p, dt, x_start)
+
+    @ti.func
+    def finish_particle(self, p, dt, x_start: ti.template()):
+        x = ti.static(self.system.x)
+        if ti.static(self.has_friction):
+            touched = self.contact[p]
+            for o in ti.static(range(self.count)):
+                if touched == o and self.friction[o] > 0:
+                    q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                    nd = self._distance(o, q)
+                    n = ti.Vector([nd[0], nd[1], nd[2]])
+                    # displacement over the step relative to the surface, in the body frame
+                    step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
+                    tangential = step - step.dot(n) * n
+                    length = tangential.norm()
+                    cone = self.friction[o] * self.push[p]
+                    if length > 0:
+                        q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
                         nd = self._distance(o, q)
-                        n = ti.Vector([nd[0], nd[1], nd[2]])
-                        # displacement over the step relative to the surface, in the body frame
-                        step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
-                        tangential = step - step.dot(n) * n
-                        length = tangential.norm()
-                        cone = self.friction[o] * self.push[p]
-                        if length > 0:
-                            q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
-                            nd = self._distance(o, q)
-                            depth = self.margin[o] - nd[3]
-                            if depth > 0:
-                                q += depth * ti.Vector([nd[0], nd[1], nd[2]])
-                            x[p] = self.center[o] + self.rot[o] @ q
+                        depth = self.margin[o] - nd[3]
+                        if depth > 0:
+                            q += depth * ti.Vector([nd[0], nd[1], nd[2]])
+                        x[p] = self.center[o] + self.rot[o] @ q
 
     @ti.func
     def worst(self):

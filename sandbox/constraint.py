@@ -69,7 +69,14 @@ class Constraint:
        simulation then runs every step from Python): ``begin_step(system, t,
        dt)``, ``project(system, dt)`` (one pass), ``finish_step(system, dt,
        x_start)``, ``residual(system)``.
-    6. Optionally, the class method ``check_scene(params, bodies)`` returns
+    6. Optionally, a constraint whose projection of a particle reads and moves that particle
+       alone (an obstacle) sets ``particle_local = True`` and offers the ``ti.func`` s
+       ``relax_particle(p, dt)`` (one pass, for particle ``p``) and ``finish_particle(p, dt,
+       x_start)``. When every constraint of a scene is local and no tolerance is set, the
+       solver runs each particle's passes, friction and velocity fix in one loop over the
+       particles instead of a loop a pass (the same operations per particle, so the same
+       result, bit for bit).
+    7. Optionally, the class method ``check_scene(params, bodies)`` returns
        ``(key path inside the entry, message)`` pairs for parameters that do
        not fit the scene (an index out of range), so ``validate`` reports
        them with their line before anything is built. ``params`` is the
@@ -89,6 +96,8 @@ class Constraint:
     uses_x_start: bool = True
     #: the relaxation methods this constraint implements
     methods: ClassVar[tuple[str, ...]] = ("gauss_seidel",)
+    #: True when relax_particle / finish_particle exist (see the contract, item 6)
+    particle_local: ClassVar[bool] = False
 
     def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
         self.system, self.method, self.omega = system, method, float(omega)
@@ -193,6 +202,12 @@ class ConstraintSolver:
     def uses_x_start(self) -> bool:
         return any(c.uses_x_start for c in self.constraints)
 
+    @property
+    def particle_local(self) -> bool:
+        """Every constraint is particle-local and no tolerance asks for a residual between passes: the
+        passes, friction and velocity fix run as one loop over the particles (:meth:`project_local`)."""
+        return bool(self.constraints) and self.tolerance <= 0 and all(c.particle_local for c in self.constraints)
+
     def bind(self, system) -> None:
         self.system = system
         self.x_start = ti.Vector.field(3, system.dtype, system.n)
@@ -246,8 +261,30 @@ class ConstraintSolver:
             v[p] += (x[p] - self.x_free[p]) / dt
 
     @ti.func
+    def project_local(self, dt, iterations):
+        """Every pass, friction and the velocity fix of particle-local constraints, particle by particle."""
+        x, v = ti.static(self.system.x, self.system.v)
+        ti.loop_config(serialize=self.system.serial)
+        for p in range(self.system.n):
+            free = x[p]
+            for _ in range(iterations):
+                for c in ti.static(self.constraints):
+                    c.relax_particle(p, dt)
+            for c in ti.static(self.constraints):
+                c.finish_particle(p, dt, self.x_start)
+            v[p] += (x[p] - free) / dt
+        self._used[None] = iterations
+
+    @ti.func
     def project_all(self, dt, iterations, tolerance):
         """Every pass, friction and the velocity fix, in one serial kernel (a compiled frame)."""
+        if ti.static(self.particle_local):
+            self.project_local(dt, iterations)
+        else:
+            self._project_passes(dt, iterations, tolerance)
+
+    @ti.func
+    def _project_passes(self, dt, iterations, tolerance):
         copy(self.system.x, self.x_free, self.system.serial)
         used = 0
         for _ in range(iterations):

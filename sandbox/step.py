@@ -100,9 +100,9 @@ class CompiledStep:
     def _step(self, poses: ti.types.ndarray(), k: ti.i32, t: float, dt: float, hand: ti.i32, fraction: float,
               sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
         self._integrate(poses, k, t, dt)
-        if ti.static(self.has_constraints):
+        if ti.static(self.has_constraints and not self.solver.particle_local):
             copy(self.system.x, self.solver.x_free, self.system.serial)
-        else:
+        if ti.static(not self.has_constraints):
             if hand >= 0:
                 self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
 
@@ -117,6 +117,14 @@ class CompiledStep:
         for _ in ti.static(range(passes)):
             self.solver.relax(dt)
         self.solver.finish(dt)
+        if hand >= 0:
+            self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+
+    @ti.kernel
+    def _local(self, dt: float, iterations: ti.i32, hand: ti.i32, fraction: float,
+               sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+        # particle-local constraints: each particle's passes, friction and velocity fix in one loop
+        self.solver.project_local(dt, iterations)
         if hand >= 0:
             self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
 
@@ -150,7 +158,10 @@ class CompiledStep:
         for k in range(steps):
             fraction = (k0 + k + 1) / n_drag
             self._step(poses, k, t0 + k * dt, dt, hand, fraction, *start, *goal, speed)
-            if solver and solver.tolerance <= 0 and solver.iterations <= UNROLLED_PASSES:
+            if solver and solver.particle_local:
+                self._local(dt, solver.iterations, hand, fraction, *start, *goal, speed)
+                solver._iterations_used = solver.iterations
+            elif solver and solver.tolerance <= 0 and solver.iterations <= UNROLLED_PASSES:
                 self._passes_finish(dt, solver.iterations, hand, fraction, *start, *goal, speed)
                 solver._iterations_used = solver.iterations
             elif solver:

@@ -141,3 +141,25 @@ def test_step_checks_its_argument_and_a_diverged_simulation_refuses_to_step():
     sim.system.scale_springs(1.0, 1.0)
     sim.step(5)
     assert sim.system.state_is_finite()
+
+
+def test_obstacles_alone_project_particle_by_particle_as_the_pass_by_pass_path_does():
+    # a cloth dropped onto a sphere and the ground with friction: particle-local constraints only
+    cloth = small_cloth(nx=8, ny=8)
+    cloth["bodies"][0].update(orientation="horizontal", position=[0.1, 0.3, 0.0], pins=[], size=[1.2, 1.2])
+    cloth["obstacles"] = [{"type": "sphere", "center": [0.0, 0.0, 0.0], "radius": 0.25, "friction": 0.4},
+                          {"type": "plane", "point": [0.0, 0.0, 0.0], "normal": [0.0, 1.0, 0.0], "friction": 0.6}]
+    cloth["relaxation"] = {"iterations": 3}
+    runs = {}
+    for mode in ("python", "frame", "step"):
+        sim = sandbox.Simulation(cloth, precision="f64", fused=mode != "python")
+        assert sim.solver.particle_local
+        if mode == "step":
+            sim.system.serial_forces = False
+        sim.step(500)
+        runs[mode] = sim.positions(), sim.velocities()
+    x, v = runs["python"]
+    assert x[:, 1].min() < 0.006 and x[:, 1].max() > 0.2   # on the ground (margin 5 mm) and over the sphere
+    for mode in ("frame", "step"):
+        np.testing.assert_allclose(runs[mode][0], x, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(runs[mode][1], v, rtol=0, atol=1e-6)
