@@ -44,3 +44,13 @@ def test_the_plan_integrator_example_compiles_into_the_step_at_second_order(tmp_
     sim = sandbox.Simulation({"dt": 0.001, "bodies": [{"type": "cloth", "resolution": [4, 4]}]}, integrator=cls)
     sim.step(3)
     assert sim.runs_fused
+
+
+def test_the_viewer_controls_table_lists_every_control():
+    from sandbox.viewer.window import CONTROLS
+
+    start = README.index("| control | what it does |")
+    table = README[start:README.index("\n\n", start)]
+    keys = {cell.strip("`, ") for row in table.splitlines()[2:] for cell in row.split("|")[1].split()}
+    missing = [k for k, _ in CONTROLS if not set(k.replace("/", " ").split()) <= keys | {"drag"}]
+    assert not missing, f"README's controls table lacks {missing}"

@@ -318,6 +318,18 @@ def test_every_key_and_button_does_something(display, tmp_path):
         click("reset (r)")
         v.wait_for(lambda s: s["time"] < later["time"])
 
+        # right drag orbits, middle drag pans (over the view, not the panel)
+        for button, what in (("3", "eye"), ("2", "target")):
+            before = v.state()["camera"][what]
+            v.xdotool("mousemove", 150, 500)
+            v.state()
+            v.xdotool("mousedown", button)
+            for k in range(1, 6):
+                v.xdotool("mousemove", 150 + 20 * k, 500 + 10 * k)
+                v.state()
+            v.xdotool("mouseup", button)
+            v.wait_for(lambda s, before=before, what=what: s["camera"][what] != before)
+
         # the camera keys: orbit, pan, zoom out
         for keys, what in [(("Left",), "eye"), (("Up",), "eye"), (("shift", "Right"), "target"), (("s",), "eye")]:
             before = v.state()["camera"][what]
@@ -340,13 +352,21 @@ def test_every_key_and_button_does_something(display, tmp_path):
             click(label)
             v.wait_for(lambda s, label=label, was=was: s["options"][label] != was)
 
+        # u and its button reload plugin files (none here: the message says so); r clears a message
+        key("u")
+        v.wait_for(lambda s: "reload" in s["message"])
+        key("r")
+        v.wait_for(lambda s: s["message"] == "")
+        click("reload plugins (u)")
+        v.wait_for(lambda s: "reload" in s["message"])
+
         # h hides the panel (and the view re-centres), h shows it
         key("h")
         v.wait_for(lambda s: not s["panel"])
         key("h")
         v.wait_for(lambda s: s["panel"])
 
-        tested = {"left drag", "right drag", "w / s", "space", "n", "r", "i", "p", "g", "c", "h", "esc",
+        tested = {"left drag", "right drag", "w / s", "space", "n", "r", "i", "p", "g", "c", "h", "esc", "u",
                   " ".join(k for k, _, _ in RENDER_KEYS),
                   "u"}  # u (hot reload): tests/test_hot_reload.py
         assert {k for k, _ in CONTROLS} <= tested, "a control is advertised but not tested"
