@@ -1,8 +1,9 @@
 """Relative costs inside the compiled step: RK4 and backward Euler against symplectic Euler,
-relaxation against force evaluations, and the cost per particle-step from 32² to 512² cloths.
+self-collision against none, relaxation against force evaluations, and the cost per
+particle-step from 32² to 512² cloths.
 
 Usage: python benchmarks/costs.py [--arch cpu] [--rounds 5] [--sizes 32 64 128 256 512]
-       [--parts rk4 implicit relaxation sizes]
+       [--parts rk4 implicit self_collision relaxation sizes]
 
 Every figure is a median over interleaved rounds of the candidates it compares, in one
 process; ratios are of medians measured in the same run. A figure, not a test: the machine
@@ -71,13 +72,30 @@ def implicit(arch: str, rounds: int) -> None:
         print(line, flush=True)
 
 
+def self_collision(arch: str, rounds: int) -> None:
+    """cloth_heap with and without its self_collision entry: while it folds, and in the heap."""
+    import yaml
+
+    scene = yaml.safe_load(open("scenes/cloth_heap.yaml"))
+    without = dict(scene, constraints=[])
+    for phase, t0 in (("folding", 0.3), ("in the heap", 2.5)):
+        sims = {"with": sandbox.Simulation(scene, arch=arch), "without": sandbox.Simulation(without, arch=arch)}
+        for sim in sims.values():
+            sim.step(round(t0 / sim.dt))
+        t = seconds_per_step(sims, 100, rounds)
+        builds = sims["with"].solver.constraints[0].builds[None]
+        print(f"cloth_heap {phase} (from t = {t0} s): self_collision step = {t['with'] / t['without']:.2f} steps "
+              f"without it ({t['with'] * 1e6:.0f} vs {t['without'] * 1e6:.0f} us; {builds} contact-list builds "
+              f"in {sims['with'].steps} steps)", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--arch", default="cpu")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128, 256, 512])
-    parser.add_argument("--parts", nargs="+", default=["rk4", "implicit", "relaxation", "sizes"],
-                        choices=["rk4", "implicit", "relaxation", "sizes"])
+    parser.add_argument("--parts", nargs="+", default=["rk4", "implicit", "self_collision", "relaxation", "sizes"],
+                        choices=["rk4", "implicit", "self_collision", "relaxation", "sizes"])
     args = parser.parse_args()
     sandbox.init(args.arch, "f32")
     print(f"arch={args.arch}, f32, medians of {args.rounds} interleaved rounds")
@@ -90,6 +108,8 @@ def main():
               f"({t['rk4'] * 1e6:.0f} vs {t['symplectic_euler'] * 1e6:.0f} us)")
     if "implicit" in args.parts:
         implicit(args.arch, args.rounds)
+    if "self_collision" in args.parts:
+        self_collision(args.arch, args.rounds)
     if "relaxation" in args.parts:
         relaxation(args.arch, args.rounds)
     if "sizes" in args.parts:

@@ -25,6 +25,7 @@ INTEGRATORS = Registry("integrator", Integrator, {
 
 CONSTRAINTS = Registry("constraint", Constraint, {
     "distance": "constraints.distance:Distance",
+    "self_collision": "constraints.self_collision:SelfCollision",
     "xpbd": "constraints.xpbd:XPBD",
 }, group="cloth_sandbox.constraints")
 

@@ -1,0 +1,78 @@
+"""Self-collision on the heap scene: no two particles that share no spring come closer than the
+thickness (minus a tolerance) over the whole run, and without it they do; the run is the same
+bit for bit; the contact lists never overflow; a scene asking for Gauss-Seidel is refused."""
+
+import numpy as np
+import pytest
+import yaml
+
+import sandbox
+
+SCENE = "scenes/cloth_heap.yaml"
+THICKNESS = 0.04
+
+
+def closest_unjoined(sim, steps=2500, every=10):
+    """The smallest distance between two particles joined by no spring, sampled every ``every`` steps [m]."""
+    arrays = sim.system.arrays
+    joined = np.eye(sim.system.n, dtype=bool)
+    joined[arrays.springs[:, 0], arrays.springs[:, 1]] = True
+    joined |= joined.T
+    closest = np.inf
+    for _ in range(steps // every):
+        sim.step(every)
+        x = sim.positions()
+        d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+        closest = min(closest, float(d[~joined].min()))
+    return closest
+
+
+@pytest.fixture(scope="module")
+def heap():
+    sim = sandbox.Simulation(SCENE)
+    return sim, closest_unjoined(sim)
+
+
+def test_the_heap_keeps_its_thickness_over_the_whole_run(heap):
+    sim, closest = heap
+    x = sim.positions()
+    # it came down folded: half of it on the ground, the rest in layers above, on half the footprint
+    assert x[:, 1].max() < 0.11 and np.ptp(x[:, 2]) < 0.6
+    assert (x[:, 1] < 0.01).sum() > 150 and (x[:, 1] > 0.75 * THICKNESS).sum() > 100
+    assert THICKNESS - 2e-4 < closest <= THICKNESS * 1.01
+    assert int(sim.solver.constraints[0].overflow[None]) == 0
+
+
+def test_without_self_collision_the_layers_pass_through():
+    scene = yaml.safe_load(open(SCENE))
+    scene["constraints"] = []
+    assert closest_unjoined(sandbox.Simulation(scene), steps=2000, every=20) < 0.25 * THICKNESS
+
+
+def test_the_run_is_the_same_bit_for_bit(heap):
+    sim, _ = heap
+    sim.reset()
+    sim.step(600)
+    first = sim.positions()
+    sim.reset()
+    sim.step(600)
+    np.testing.assert_array_equal(sim.positions(), first)
+
+
+def test_step_mode_gives_the_same_run(heap):
+    # parallel loops (a GPU, a large system on many threads): the same contacts in the same order
+    sim, _ = heap
+    sim.reset()
+    sim.step(600)
+    frame = sim.positions()
+    parallel = sandbox.Simulation(SCENE)
+    parallel.system.serial_forces = parallel.system.serial = False
+    parallel.step(600)
+    np.testing.assert_array_equal(parallel.positions(), frame)
+
+
+def test_gauss_seidel_is_refused():
+    scene = yaml.safe_load(open(SCENE))
+    scene["relaxation"] = {"iterations": 4}
+    with pytest.raises(sandbox.SceneError, match="jacobi"):
+        sandbox.Simulation(scene)
