@@ -433,3 +433,26 @@ def test_panel_text_is_wrapped_never_cut_and_the_status_block_keeps_its_rows():
             assert [text for text, _ in rows] == ["paused" if paused else "", behind]
         lines = wrap(advice, message_columns(width))     # the message box
         assert max(map(len, lines)) <= message_columns(width) and " ".join(lines).split() == advice.split()
+
+
+def test_camera_keys_move_at_a_speed_per_second_whatever_the_frame_rate(monkeypatch):
+    import math
+
+    import sandbox.viewer.window as window_module
+    from sandbox.viewer.camera import OrbitCamera
+    from sandbox.viewer.window import ORBIT_SPEED, ZOOM_SPEED, ViewerWindow
+
+    class Keys:  # a window with "w" and the right arrow held
+        def is_pressed(self, key):
+            return key in ("w", window_module.ti.ui.RIGHT)
+
+    clock = [0.0]
+    monkeypatch.setattr(window_module.time, "perf_counter", lambda: clock[0])
+    for fps in (60.0, 5.0):  # a fast and a slow display, one second of frames
+        viewer = ViewerWindow()
+        viewer.window, viewer.camera = Keys(), OrbitCamera(np.zeros(3), 4.0)
+        for _ in range(round(fps) + 1):
+            viewer._handle_held_keys()
+            clock[0] += 1.0 / fps
+        assert viewer.camera.distance == pytest.approx(4.0 * math.exp(-ZOOM_SPEED), rel=1e-6)
+        assert viewer.camera.yaw == pytest.approx(-ORBIT_SPEED, rel=1e-6)

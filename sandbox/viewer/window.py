@@ -396,9 +396,10 @@ class ViewerWindow:
         self._hover = self._under_mouse(runner)
 
     def _handle_held_keys(self) -> None:
-        # speeds per second of wall-clock time, whatever the frame rate (a frame's gap capped at 0.1 s)
+        # speeds per second of wall-clock time, whatever the frame rate (down to 4 fps: a longer gap,
+        # such as a compile, counts as 0.25 s, so the camera does not leap)
         now = time.perf_counter()
-        elapsed = min(now - self._last_input, 0.1) if self._last_input is not None else 0.0
+        elapsed = min(now - self._last_input, 0.25) if self._last_input is not None else 0.0
         self._last_input = now
         window, cam = self.window, self.camera
         dx = window.is_pressed(ti.ui.RIGHT) - window.is_pressed(ti.ui.LEFT)
