@@ -3,7 +3,7 @@
 # A 1 x 1 m cloth of 20 x 20 particles (spacing 5.3 cm) hangs from its top
 # edge, its lower edge 5 cm above the ground; the edge is lowered to the
 # ground in 1.5 s while it moves 0.3 m sideways, so the cloth buckles and
-# folds onto itself into a heap. Self-collision keeps every two
+# folds onto itself in layers. Self-collision keeps every two
 # particles that share no spring 4 cm apart (a hashed grid rebuilt every
 # step), with friction between the layers, so the folds pile up instead of
 # passing through each other.
