@@ -99,6 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
                          help="Taichi backend for the simulation (default: cpu; gpu picks CUDA, Vulkan or "
                               "Metal and falls back to the CPU)")
     running.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
+    running.add_argument("--trail", metavar="P,...", help="draw the recent path of these particles (global "
+                                                         "indices; the scene's trail: key, e.g. --trail 1)")
 
     view = sub.add_parser("view", parents=[running, overrides], help="open the interactive viewer",
                           description="Open the interactive GGUI viewer (needs a display and a Vulkan driver). "
@@ -183,6 +185,8 @@ def _load(args):
     from .scene import load_scene
 
     overrides = list(args.overrides) + ([f"dt={args.dt!r}"] if args.dt is not None else [])
+    if getattr(args, "trail", None):
+        overrides.append(f"trail.particles=[{args.trail}]")
     return load_scene(args.scene or default_scene(), overrides, precision=args.precision, limits=_limits(args))
 
 

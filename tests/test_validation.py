@@ -269,7 +269,7 @@ def test_schema_command_prints_json_schema():
     assert schema["$schema"] == SCHEMA_DIALECT == "https://json-schema.org/draft/2020-12/schema"
     assert schema["title"] == "cloth-sandbox scene"
     assert set(schema["properties"]) == {"name", "dt", "gravity", "drag", "integrator", "bodies", "camera", "wind",
-                                         "obstacles", "constraints", "relaxation"}
+                                         "obstacles", "constraints", "relaxation", "trail"}
     assert schema["required"] == ["dt", "bodies"] and schema["additionalProperties"] is False
     dt = schema["properties"]["dt"]
     assert (dt["type"], dt["exclusiveMinimum"], dt["description"]) == ("number", 0, "time step [s]")

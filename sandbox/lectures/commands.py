@@ -51,6 +51,8 @@ def add_commands(sub, overrides, positive) -> None:
                          help="comma-separated integrator ids (default: every registered integrator)")
     lecture.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
     lecture.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
+    lecture.add_argument("--trail", metavar="P,...", help="compare: draw the recent path of these particles "
+                                                          "(the scene's trail: key, e.g. --trail 1)")
     add_batch_options(lecture)
     single = argparse.ArgumentParser(add_help=False)  # one scene, one integrator
     single.add_argument("scene", nargs="?", type=Path, help="scene file (YAML); default: the built-in cape")

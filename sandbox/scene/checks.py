@@ -21,7 +21,15 @@ def _semantic_issues(scene: Scene, data: dict) -> list[tuple[tuple, str]]:
     written = data.get("integrator", scene.integrator.name)   # for the key path of an error: id or mapping
     integrator = scene.integrator.name if isinstance(written, str) else scene.integrator
     return _checks(list(enumerate(scene.bodies)), integrator, list(enumerate(scene.constraints)),
-                   list(scene.bodies), scene.relaxation.method) + _camera_issues(scene)
+                   list(scene.bodies), scene.relaxation.method) + _camera_issues(scene) + _trail_issues(scene)
+
+
+def _trail_issues(scene: Scene) -> list[tuple[tuple, str]]:
+    if scene.trail is None:
+        return []
+    n = sum(b.count if hasattr(b, "count") else len(b.particles) for b in scene.bodies)
+    return [(("trail", "particles", k), f"particle {p} does not exist (the scene has {n}: 0 to {n - 1})")
+            for k, p in enumerate(scene.trail.particles) if p >= n]
 
 
 def _camera_issues(scene: Scene) -> list[tuple[tuple, str]]:

@@ -373,6 +373,15 @@ class WindSpec(_Spec):
         return value
 
 
+class TrailSpec(_Spec):
+    """The recent path of chosen particles, drawn in the viewer and the video."""
+
+    particles: list[Annotated[int, Strict(), Field(ge=0)]] = Field(
+        min_length=1, max_length=64, description="global particle indices (bodies in order, from 0)")
+    frames: Annotated[int, Strict(), Field(ge=2, le=100_000)] = Field(
+        240, description="how many of the last shown frames the path keeps")
+
+
 class Scene(_Spec):
     """A complete scene: global settings and the bodies to simulate."""
 
@@ -394,6 +403,7 @@ class Scene(_Spec):
                                           "(obstacle collisions last)")
     relaxation: RelaxationSpec = Field(default_factory=RelaxationSpec,
                                        description="how the constraints are solved: iterations, method, tolerance")
+    trail: TrailSpec | None = Field(None, description="draw the recent path of these particles (--trail)")
 
     @field_validator("integrator", mode="before")
     @classmethod

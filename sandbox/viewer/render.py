@@ -15,6 +15,7 @@ import taichi as ti
 
 from ..build import STRUCTURAL
 from .shapes import obstacle_mesh
+from .trail import trail_of
 
 __all__ = ["DrawOptions", "SceneRenderer", "StageClock", "scene_bounds", "image_into"]
 
@@ -153,6 +154,8 @@ class SceneRenderer:
         self.radius = spacing * 0.22 if spacing > 0 else size * 0.01
         self.n_pinned = 0
         self._build_mesh(size)
+        #: the scene's trail: key, the recent path of chosen particles (sandbox/viewer/trail.py)
+        self.trail = trail_of(simulation)
 
     def _build_mesh(self, extent: float):
         points, normals, colours, owner = [], [], [], []
@@ -297,6 +300,8 @@ class SceneRenderer:
         for k in self._moving:
             self._set_pose(k, system.time)
         self.n_pinned = int(self._update(system.x, system.inv_mass, self.poses))
+        if self.trail is not None:
+            self.trail.update()
 
     def centre(self) -> np.ndarray:
         """The mean particle position [m] at the last :meth:`update`."""
@@ -367,6 +372,8 @@ class SceneRenderer:
         if marker is not None:
             self.marker[0] = ti.Vector([float(c) for c in marker])
             scene.particles(self.marker, radius=MARKER_PX * px, color=MARKER_COLOUR)
+        if self.trail is not None:
+            self.trail.draw(scene)
 
 
 @ti.kernel
