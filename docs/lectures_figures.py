@@ -56,7 +56,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         video = Path(tmp) / "compare.mp4"
         run("compare", SCENES / "euler_spiral.yaml", "-o", video, "--duration", "6", "--size", "960x540",
-            "--quiet")
+            "--trail", "1", "--quiet")
         last_frame(video, OUT / "compare.png")
     run("energy", SCENES / "euler_spiral.yaml", "--duration", "10", "-o", OUT / "energy.png")
     run("residual", SCENES / "rope.yaml", "-o", OUT / "residual.png")
