@@ -357,13 +357,20 @@ def _constraint_bench(constraint, params: dict | None, scene: dict | None, preci
 
 def residual_by_iterations(constraint, params: dict | None = None, iterations=(1, 3, 10), steps: int = 300,
                            scene: dict | None = None, precision: str = "f64") -> list[float]:
-    """The constraint's residual [m] after ``steps`` steps with each count of relaxation passes."""
+    """The constraint's residual [m] after one step with each count of relaxation passes, every
+    time from the same state: the bench after ``steps`` steps (at its 10 passes)."""
     sim = _constraint_bench(constraint, params, scene, precision)
+    sim.step(steps)
+    system = sim.system
+    x, v, t, done = system.to_float(sim.positions()), system.to_float(sim.velocities()), sim.time, sim.steps
     out = []
     for k in iterations:
-        sim.reset()
+        system.x.from_numpy(x)
+        system.v.from_numpy(v)
+        system.time, sim.steps = t, done
+        sim.integrator.reset()
         sim.solver.iterations = k
-        sim.step(steps)
+        sim.step(1)
         out.append(sim.constraint_residual)
     sim.solver.iterations = 10
     return out
@@ -539,7 +546,7 @@ def check_constraint(constraint, params: dict | None = None, internal: bool = Fa
         ok = r10 <= r3 * (1 + 1e-9) + 1e-12 and r3 <= r1 * (1 + 1e-9) + 1e-12 and (r10 < r1 or r1 <= 1e-9)
         return ok, f"{r1:.2e}, {r3:.2e}, {r10:.2e} m"
 
-    rows.append(_run_check("residual after 1, 3, 10 passes", "falling (or 0 at once)", residual))
+    rows.append(_run_check("residual after a step of 1, 3, 10 passes", "falling (or 0 at once)", residual))
     run = {}
 
     def once():

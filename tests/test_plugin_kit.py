@@ -47,6 +47,19 @@ def test_builtins_through_the_kit(integrator):
             assert found.dt == pytest.approx(expected, rel=0.01)
 
 
+#: the built-in constraints' parameters for the kit's bench; each acts between particles (momentum kept)
+CONSTRAINT_PARAMS = {"distance": {}, "xpbd": {"compliance": 1e-6}, "self_collision": {"thickness": 0.02}}
+
+
+@pytest.mark.parametrize("name", sandbox.constraints())
+def test_builtin_constraints_through_the_kit(name):
+    if name not in CONSTRAINT_PARAMS:
+        pytest.skip(f"no bench parameters for the constraint '{name}' yet")
+    rows = check_constraint(name, CONSTRAINT_PARAMS[name], internal=True)
+    assert failures(rows) == [], format_table(rows)
+    assert all(r.passed for r in rows)   # internal: every row is judged, none only described
+
+
 @pytest.mark.parametrize("example,order,limit", [("ralston.py", 2.0, None), ("leapfrog.py", 2.0, 2.0),
                                                  ("fixed_point_euler.py", 1.0, 1.0)])
 def test_the_guides_integrator_examples_pass_every_check(example, order, limit):
