@@ -29,7 +29,7 @@ import math
 import taichi as ti
 
 from sandbox import runtime
-from sandbox import Evaluate, Integrator, Once, Update, register_integrator
+from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
 
 __all__ = ["BackwardEuler", "BDF2"]
 
@@ -258,23 +258,21 @@ class BDF2(NewtonCG):
     def bind(self, system) -> None:
         self.x_prev = ti.Vector.field(3, system.dtype, system.n)
         self.v_prev = ti.Vector.field(3, system.dtype, system.n)
-        self.started = ti.field(ti.i32, ())
-        self.dt_prev = ti.field(system.dtype, ())
+        self.history = StepHistory(system.dtype)
         super().bind(system)
-        self.reset()
 
     def reset(self) -> None:
-        runtime.write(lambda: self.started.__setitem__(None, 0))
+        self.history.reset()
 
     def _after(self) -> list:
-        return [Once(self._remember)]
+        return [Once(self.history.remember)]
 
     @ti.func
     def _coefficients(self, dt):
         # BDF2 with a history taken at this dt, else the trapezoidal start
         self._coef[_MODE] = 0.0
         self._coef[_G], self._coef[_HF] = 0.5 * dt, dt
-        if self.started[None] == 1 and self.dt_prev[None] == dt:
+        if self.history.started[None] == 1 and self.history.dt_prev[None] == dt:
             self._coef[_MODE] = 1.0
             self._coef[_G], self._coef[_HF] = 2.0 / 3.0 * dt, 2.0 / 3.0 * dt
 
@@ -299,8 +297,3 @@ class BDF2(NewtonCG):
             s.x[p] = x + 0.5 * dt * (v + v_new)                                  # x += dt/2 (v + v+)
         s.v[p] = v_new
         self.x_prev[p], self.v_prev[p] = x, v
-
-    @ti.func
-    def _remember(self, dt):
-        self.started[None] = 1
-        self.dt_prev[None] = dt

@@ -2,8 +2,7 @@
 
 import taichi as ti
 
-from sandbox import runtime
-from sandbox import Evaluate, Integrator, Once, Update, register_integrator
+from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
 
 __all__ = ["Verlet", "VelocityVerlet"]
 
@@ -32,37 +31,29 @@ class Verlet(Integrator):
 
     def bind(self, system) -> None:
         self.a_prev = ti.Vector.field(3, system.dtype, system.n)
-        # history in fields, so a compiled frame carries it from step to step
-        self.started = ti.field(ti.i32, ())
-        self.dt_prev = ti.field(system.dtype, ())
+        self.history = StepHistory(system.dtype)
         super().bind(system)
-        self.reset()
 
     def reset(self) -> None:
-        runtime.write(lambda: self.started.__setitem__(None, 0))
+        self.history.reset()
 
     def plan(self) -> list:
         s = self.system
-        return [Evaluate(s.x, s.v, s.a), Update(self._advance), Once(self._remember)]
+        return [Evaluate(s.x, s.v, s.a), Update(self._advance), Once(self.history.remember)]
 
     @ti.func
     def _advance(self, p, dt):
         x, v, a = ti.static(self.system.x, self.system.v, self.system.a)
-        if self.started[None] == 0:
+        if self.history.started[None] == 0:
             # x(dt) = x0 + dt v0 + dt^2/2 a0
             x[p] += dt * v[p] + 0.5 * dt * dt * a[p]
             v[p] += dt * a[p]
         else:
             # d_n = x_n - x_{n-1} (rescaled to dt);  x_{n+1} = x_n + d_n + dt^2 a_n
-            d = dt * (v[p] - 0.5 * self.dt_prev[None] * self.a_prev[p]) + dt * dt * a[p]
+            d = dt * (v[p] - 0.5 * self.history.dt_prev[None] * self.a_prev[p]) + dt * dt * a[p]
             x[p] += d
             v[p] = d / dt + 0.5 * dt * a[p]
         self.a_prev[p] = a[p]
-
-    @ti.func
-    def _remember(self, dt):
-        self.started[None] = 1
-        self.dt_prev[None] = dt
 
 
 @register_integrator("velocity_verlet")

@@ -19,6 +19,7 @@ _EXPORTS = {
     "init": "runtime", "BackendError": "runtime",
     "Integrator": "integrator", "ExplicitRK": "integrator", "ButcherTableau": "integrator",
     "Evaluate": "integrator", "Differential": "integrator", "Update": "integrator", "Once": "integrator",
+    "StepHistory": "integrator",
     "Constraint": "constraint", "ForceTerm": "system", "ParticleSystem": "system",
     "register_integrator": "registry", "register_constraint": "registry", "integrators": "registry",
     "constraints": "registry", "integrator_class": "registry", "constraint_class": "registry",

@@ -7,7 +7,9 @@ from typing import Any, Callable, ClassVar
 
 import taichi as ti
 
-__all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Differential", "Update", "Once"]
+from . import runtime
+
+__all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Differential", "Update", "Once", "StepHistory"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,29 @@ class Once:
 
     func: Callable
     c: float | None = None
+
+
+@ti.data_oriented
+class StepHistory:
+    """Whether a method that keeps history has stepped since its last reset, and that step's dt.
+
+    Fields, so a compiled frame carries them from step to step: ``started[None]`` (0 or 1) and
+    ``dt_prev[None]`` [s]. Make one in ``bind``, call :meth:`reset` from the method's ``reset``,
+    and end the plan with ``Once(history.remember)``.
+    """
+
+    def __init__(self, dtype):
+        self.started = ti.field(ti.i32, ())
+        self.dt_prev = ti.field(dtype, ())
+        self.reset()
+
+    def reset(self) -> None:
+        runtime.write(lambda: self.started.__setitem__(None, 0))
+
+    @ti.func
+    def remember(self, dt):
+        self.started[None] = 1
+        self.dt_prev[None] = dt
 
 
 @ti.data_oriented
