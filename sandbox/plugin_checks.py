@@ -82,17 +82,26 @@ def _is_core(filename: str) -> bool:
     return False
 
 
-def plugin_location(exc: BaseException, files: tuple[str, ...] = ()) -> tuple[str, int] | None:
+def plugin_location(exc: BaseException, files: tuple[str, ...] = (), anywhere: bool = False
+                    ) -> tuple[str, int] | None:
     """``(file, line)`` of the innermost frame of plugin code in ``exc`` (or its causes), or None.
 
-    Plugin code is any Python file outside cloth-sandbox's core, its built-in plugins, Taichi and
-    the standard library; ``files`` narrows it to those files. A Taichi compile error's frames are
-    Taichi's own, so its message (``File "...", line N, in f:`` blocks) is read as well.
+    Plugin code is ``files`` if given, else the files of the modules that define an Integrator or
+    Constraint subclass (not cloth-sandbox's own); with ``anywhere``, any Python file outside
+    cloth-sandbox, its built-ins, the standard library and installed packages (a module being
+    imported has defined no class yet). A Taichi compile error's frames are Taichi's own, so its
+    message (``File "...", line N, in f:`` blocks) is read as well.
     """
-    wanted = {str(Path(f).resolve()) for f in files}
+    wanted = {Path(f).resolve() for f in files}
+    if not wanted and not anywhere:
+        wanted = {f for f in _plugin_files() if not _is_core(str(f))}
 
     def ours(filename: str) -> bool:
-        return (str(Path(filename).resolve()) in wanted) if wanted else not _is_core(filename)
+        try:
+            path = Path(filename).resolve()
+        except (OSError, ValueError):
+            return False
+        return path in wanted if wanted or not anywhere else not _is_core(filename)
 
     while exc is not None:
         found = None
@@ -158,7 +167,7 @@ def guarded_import(what: str, files: tuple[str, ...] = ()):
     try:
         yield
     except (Exception, SystemExit) as exc:
-        where = plugin_location(exc, files) or ((files[0], 0) if files else None)
+        where = plugin_location(exc, files, anywhere=True) or ((files[0], 0) if files else None)
         at = f"{where[0]}:{where[1]}: " if where else ""
         raise PluginFault(f"{what}: {at}{_reason(exc)}", *(where or (None, None))) from exc
     finally:

@@ -242,11 +242,12 @@ def test_a_plugin_that_fails_is_exit_5_and_an_internal_error_exit_1(tmp_path, ca
     out = tmp_path / "x.mp4"
     assert cli.main(["render", str(scene), "--integrator", str(plugin), "-o", str(out), "--quiet"]) == 5
     err = capsys.readouterr().err
-    assert f"a plugin failed: ZeroDivisionError: a bug in the plugin ({plugin}:10)" in err
+    assert f"a plugin failed: {plugin}:10: ZeroDivisionError: a bug in the plugin" in err
     assert "--debug" in err and "Traceback" not in err
     (tmp_path / "no_import.py").write_text("raise ImportError('missing dependency')\n")
     assert cli.main(["render", str(scene), "--integrator", str(tmp_path / "no_import.py"), "-o", str(out)]) == 5
-    assert "cannot load integrator plugin file" in capsys.readouterr().err
+    assert f"cannot load integrator plugin {tmp_path / 'no_import.py'}: {tmp_path / 'no_import.py'}:1: ImportError" \
+        in capsys.readouterr().err
     assert cli.main(["render", str(scene), "--integrator", "rk5", "-o", str(out)]) == 2  # not found: usage
 
     def bug(args):
