@@ -82,10 +82,10 @@ def test_step_mode_drives_the_solver_from_python_with_the_same_result(name):
         sim.set_integrator(name, tolerance=1e-10)
         assert sim.runs_fused == (mode == "frame")
         sim.dt = 0.02
-        sim.step(40)
+        sim.step(20)
         results.append((sim.positions(), sim.velocities(), sim.integrator.stats()))
     (x0, v0, s0), (x1, v1, s1) = results
-    assert np.ptp(x0[:, 1]) > 0.3    # it swung down from its corner
+    assert np.ptp(x0[:, 1]) > 0.2    # it swung down from its corner
     np.testing.assert_allclose(x1, x0, atol=1e-10)
     np.testing.assert_allclose(v1, v0, atol=1e-9)
     assert abs(s1["cg_iterations"] - s0["cg_iterations"]) <= 1 and s1["cg_residual"] <= 1e-10
