@@ -81,10 +81,7 @@ def add_commands(sub, overrides, positive) -> None:
                     "gravitational, spring and total energy over time, with the energy dampers and drag "
                     "removed, accumulated: total + dissipated stays constant to the integrator's accuracy. "
                     "The plot needs matplotlib: pip install 'cloth-sandbox[plots]'.")
-    energy.add_argument("-o", "--output", type=Path, metavar="OUT.png",
-                        help="the plot (default: energy.png, or none when only --csv is given)")
-    energy.add_argument("--csv", type=Path, metavar="FILE.csv",
-                        help="one row per sample: integrator, dt, time and every term")
+    _plot_outputs(energy, "energy.png", "one row per sample: integrator, dt, time and every term")
     energy.add_argument("--duration", type=positive(float), default=6.0, metavar="S",
                         help="simulated seconds (6)")
     energy.add_argument("--samples", type=positive(int), default=400, metavar="N",
@@ -122,9 +119,7 @@ def add_commands(sub, overrides, positive) -> None:
                     "one step, from the scene's state at --at, and over time for the scene's pass count; "
                     "Gauss-Seidel and Jacobi side by side. Needs matplotlib for the plot: "
                     "pip install 'cloth-sandbox[plots]'.")
-    residual.add_argument("-o", "--output", type=Path, metavar="OUT.png",
-                          help="the plot (default: residual.png, or none when only --csv is given)")
-    residual.add_argument("--csv", type=Path, metavar="FILE.csv", help="the numbers: method, kind, x, residual")
+    _plot_outputs(residual, "residual.png", "the numbers: method, kind, x, residual")
     residual.add_argument("--at", type=positive(float), default=1.0, metavar="T",
                           help="the state of the passes curve: the scene after T seconds (1)")
     residual.add_argument("--max-iterations", type=positive(int), default=40, metavar="K",
@@ -153,6 +148,26 @@ def add_commands(sub, overrides, positive) -> None:
     export.add_argument("--overwrite", action="store_true",
                         help="obj: use a folder that is not empty (its frame_*.obj are replaced)")
     export.set_defaults(func=_export)
+
+
+def _plot_outputs(parser, default: str, csv_help: str) -> None:
+    parser.add_argument("-o", "--output", type=Path, metavar="OUT.png",
+                        help=f"the plot (default: {default}, or none when only --csv is given)")
+    parser.add_argument("--csv", type=Path, metavar="FILE.csv", help=csv_help)
+
+
+def _plot_target(args, default: str, what: str) -> Path | None:
+    """The plot's path (``default`` unless only ``--csv`` is given), matplotlib and both outputs checked."""
+    from ..viewer.video import check_output
+    from .common import require
+
+    output = args.output if args.output is not None or args.csv is not None else Path(default)
+    if output is not None:
+        require("matplotlib", "plots", what)  # before anything runs
+    for target in (output, args.csv):
+        if target is not None:
+            check_output(target)
+    return output
 
 
 def _scenes(args):
@@ -207,19 +222,13 @@ def _write_stability_csv(path: Path, rows) -> None:
 def _energy(args) -> int:
     from ..cli import EXIT_OK
     from ..simulation import Simulation
-    from ..viewer.video import check_output
-    from .common import DEFAULT_COMPARISON, integrator_names, require
+    from .common import DEFAULT_COMPARISON, integrator_names
     from .energy import plot, record_energy, write_csv
 
-    output = args.output if args.output is not None or args.csv is not None else Path("energy.png")
+    output = _plot_target(args, "energy.png", "the energy plot")
     if _is_batch(args):
         return run_batch(args, {"output": lambda v: output, "csv": lambda v: args.csv})
     names = integrator_names(args.integrators, DEFAULT_COMPARISON)
-    if output is not None:
-        require("matplotlib", "plots", "the energy plot")  # before anything runs
-    for target in (output, args.csv):
-        if target is not None:
-            check_output(target)
     for path, scene in _scenes(args):
         series = []
         for name in names:
@@ -406,16 +415,9 @@ def _residual(args) -> int:
     from ..cli import EXIT_OK, _load
     from ..scene import SceneError, SceneIssue
     from ..simulation import Simulation
-    from ..viewer.video import check_output
-    from .common import require
     from .residual import METHODS, plot, study, write_csv
 
-    output = args.output if args.output is not None or args.csv is not None else Path("residual.png")
-    if output is not None:
-        require("matplotlib", "plots", "the residual plot")
-    for target in (output, args.csv):
-        if target is not None:
-            check_output(target)
+    output = _plot_target(args, "residual.png", "the residual plot")
     base = list(args.overrides)
     studies, offered = [], METHODS
     for method in METHODS:
