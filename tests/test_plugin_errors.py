@@ -40,6 +40,15 @@ PLUGINS = {
             def step(self, system, dt):
                 raise RuntimeError("the plugin's own bug")
         '''), 5, 8, "RuntimeError: the plugin's own bug"),
+    "step_exits": (HEAD + textwrap.dedent('''\
+        import sys
+
+        @sandbox.register_integrator("step_exits")
+        class StepExits(sandbox.Integrator):
+            """A Python-level step that ends the process."""
+            def step(self, system, dt):
+                sys.exit(3)
+        '''), 5, 10, "called sys.exit(3)"),
 }
 
 
@@ -74,13 +83,15 @@ def test_validate_goes_on_after_a_plugin_that_exits(scene, tmp_path, capsys):
     assert f"{exits}:5" in out and f"{scene}: ok" in out
 
 
-def test_a_plugin_that_fails_in_render_is_exit_5_with_its_line(scene, tmp_path, capsys):
-    plugin = tmp_path / "compile.py"
-    plugin.write_text(PLUGINS["compile"][0])
+@pytest.mark.parametrize("case", ["compile", "step_exits"])
+def test_a_plugin_that_fails_in_render_is_exit_5_with_its_line(case, scene, tmp_path, capsys):
+    source, _, line, words = PLUGINS[case]
+    plugin = tmp_path / f"{case}.py"
+    plugin.write_text(source)
     assert main(["render", str(scene), "--integrator", str(plugin), "--duration", "0.05", "--size", "32x32",
                  "-o", str(tmp_path / "x.mp4"), "--quiet"]) == 5
     err = capsys.readouterr().err
-    assert f"{plugin}:15" in err and "internal error" not in err
+    assert f"{plugin}:{line}" in err and words in err and "internal error" not in err
 
 
 @pytest.mark.parametrize("target,words", [
