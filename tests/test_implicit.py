@@ -65,6 +65,16 @@ def test_solver_statistics_and_limits(stiff_at_50x):
     assert stats["cg_iterations"] == 3 and stats["cg_residual"] > 1e-3
 
 
+def test_the_panel_shows_the_last_solve(stiff_at_50x):
+    from sandbox.viewer.window import integrator_fact
+
+    stats = stiff_at_50x.integrator.stats()
+    row = integrator_fact(stiff_at_50x.integrator, stiff_at_50x.integrator_name)
+    assert row == (f"integrator: {stiff_at_50x.integrator_name}  CG {stats['cg_iterations']} it, "
+                   f"r {stats['cg_residual']:.1e}")
+    assert integrator_fact(sandbox.integrator_class("rk4")(), "rk4") == "integrator: rk4"
+
+
 @pytest.mark.parametrize("params,message", [({"tolerance": 1.5}, "tolerance"), ({"max_iterations": 0}, "max_iterations"),
                                             ({"max_iterations": 2.5}, "max_iterations")])
 def test_bad_solver_parameters_are_refused(params, message):

@@ -123,6 +123,14 @@ def fixed_rows(lines: list[str], rows: int, columns: int) -> list[str]:
     return out + [""] * (rows - len(out))
 
 
+def integrator_fact(integrator, name: str) -> str:
+    """The panel's integrator row; for an implicit method (one with ``stats()``), its last solve."""
+    stats = integrator.stats() if callable(getattr(integrator, "stats", None)) else {}
+    if "cg_iterations" not in stats:
+        return f"integrator: {name}"
+    return f"integrator: {name}  CG {stats['cg_iterations']} it, r {stats['cg_residual']:.1e}"
+
+
 def status_lines(columns: int, paused: bool, behind: str) -> list[tuple[str, tuple]]:
     """The panel's status block: :data:`STATUS_ROWS` rows whatever is shown, so no row moves."""
     return [(wrap(text, columns)[0], colour) for text, colour in
@@ -178,7 +186,7 @@ class ViewerWindow:
         self._frame_clock: list[float] = []
         self._work: list[float] = []
         self._slept = 0.0
-        self._stats = {"energy": None, "residual": None}
+        self._stats = {"energy": None, "residual": None, "integrator": None}
         self._last_input: float | None = None
         #: time of each stage of a frame (input, update, draw, panel, render + present) [s]
         self.clock = StageClock()
@@ -446,6 +454,7 @@ class ViewerWindow:
             self._stats["energy"] = sim.energy()["total"]
             has_residual = getattr(sim, "solver", None) and hasattr(type(sim), "constraint_residual")
             self._stats["residual"] = sim.constraint_residual if has_residual else None
+            self._stats["integrator"] = integrator_fact(sim.integrator, sim.integrator_name)
         columns = panel_columns(self.window.get_window_shape()[0])
         with gui.sub_window("cloth-sandbox", 1.0 - PANEL_WIDTH, 0.0, PANEL_WIDTH, 1.0) as panel:
             w = PanelRows(panel)
@@ -454,7 +463,7 @@ class ViewerWindow:
             energy, residual = self._stats["energy"], self._stats["residual"]
             facts = [sim.scene.name or "scene", f"t = {sim.time:.3f} s   {fps:.0f} fps",
                      f"dt = {sim.dt * 1e3:.4g} ms, {runner.substeps} substeps/frame",
-                     f"integrator: {sim.integrator_name}",
+                     self._stats["integrator"] or f"integrator: {sim.integrator_name}",
                      f"energy: {energy:.5g} J" if energy is not None else "energy: -",
                      f"constraint residual: {residual:.3g} m" if residual is not None else ""]
             for line in fixed_rows(facts, INFO_ROWS, columns):
