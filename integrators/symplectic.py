@@ -20,7 +20,7 @@ class SymplecticEuler(Integrator):
 
     def plan(self) -> list:
         s = self.system
-        return [Evaluate(s.x, s.v, s.a), Update(self._kick_drift)]
+        return [Evaluate(s.x, s.v, s.a), Update(self._kick_drift, pointwise=True)]
 
     @ti.func
     def _kick_drift(self, p, dt):
