@@ -78,7 +78,7 @@ def test_missing_matplotlib_names_the_extra(tmp_path, monkeypatch, capsys):
     import sys
 
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib now raises ImportError
-    scene = str(Path(__file__).resolve().parent.parent / "scenes" / "single_spring.yaml")
+    scene = str(Path(__file__).resolve().parent.parent / "scenes" / "linear_oscillator.yaml")
     code = main(["energy", scene, "--duration", "0.1", "-o", str(tmp_path / "e.png")])
     assert code == 4
     assert "cloth-sandbox[plots]" in capsys.readouterr().err

@@ -60,7 +60,7 @@ def test_command_writes_plot_and_csv(tmp_path):
 
 
 def test_scene_without_constraints_is_refused(tmp_path, capsys):
-    spring = Path(__file__).resolve().parent.parent / "scenes" / "single_spring.yaml"
+    spring = Path(__file__).resolve().parent.parent / "scenes" / "linear_oscillator.yaml"
     assert main(["residual", str(spring), "-o", str(tmp_path / "r.png")]) == 2
     assert "no position constraints" in capsys.readouterr().err
     assert not (tmp_path / "r.png").exists()

@@ -9,7 +9,7 @@ from sandbox.lectures.sweep import _split_values, parse_sweep
 from sandbox.scene import SceneError
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
-SPRING = SCENES / "single_spring.yaml"
+SPRING = SCENES / "linear_oscillator.yaml"
 SWEEP = ["--sweep", "dt=1e-3,2e-3", "--sweep", "bodies.0.springs.0.ks=50,80"]
 
 
@@ -49,17 +49,17 @@ def test_ray_is_bit_identical(serial, tmp_path):
 
 def test_a_failing_run_does_not_stop_the_others(tmp_path, capsys):
     out = tmp_path / "v.mp4"
-    # explicit Euler, w = 100 rad/s: dt = 0.05 s (a frame, 1/30 s: w dt = 3.3) multiplies the energy
-    # by 12 a step and explodes; at 0.0005 s (w dt = 0.05) it grows by 1.0025 a step, 2 in the 0.3 s
-    code = main(["render", str(SCENES / "euler_explodes.yaml"), "-o", str(out), "--duration", "0.3",
-                 "--size", "64x48", "--quiet", "--jobs", "1", "--set", "bodies.0.springs.0.ks=10000",
-                 "--sweep", "dt=0.05,0.0005"])
+    # explicit Euler at dt = 1/300 s: ks = 1e6 N/m (w dt = 3.3) multiplies the energy by 12 a step and
+    # explodes; ks = 100 N/m (w dt = 0.033) grows it by 1.001 a step, 1.1 over the 0.3 s
+    code = main(["render", str(SPRING), "-o", str(out), "--duration", "0.3", "--size", "64x48", "--quiet",
+                 "--jobs", "1", "--integrator", "explicit_euler", "--dt", str(1 / 300),
+                 "--sweep", "bodies.0.springs.0.ks=1e6,100"])
     captured = capsys.readouterr()
     assert code == 3  # the first failure's exit code: diverged
     assert "2 runs: 1 succeeded, 1 failed" in captured.out
-    assert "failed (exit 3)" in captured.out and "dt=0.05" in captured.out
+    assert "failed (exit 3)" in captured.out and "ks=1e6" in captured.out
     assert "diverged" in captured.err
-    assert [p.name for p in tmp_path.iterdir()] == ["v_dt=0.0005.mp4"]
+    assert [p.name for p in tmp_path.iterdir()] == ["v_ks=100.mp4"]
 
 
 def test_sweep_values_split_outside_brackets():

@@ -16,7 +16,7 @@ SPIRAL = Path(__file__).resolve().parent.parent / "scenes" / "euler_spiral.yaml"
 
 def spiral(frames=50, **extra):
     scene = sandbox.scene.load_scene(SPIRAL, [f"trail={{particles: [1], frames: {frames}}}"])
-    return sandbox.Simulation(scene, **extra)
+    return sandbox.Simulation(scene, integrator="explicit_euler", **extra)
 
 
 def test_the_spiral_is_a_spiral():
