@@ -1,0 +1,53 @@
+"""Backward Euler, BDF2, tearing and self-collision on Taichi's Vulkan backend (lavapipe without a GPU).
+
+There the step's loops run in parallel, so the implicit methods drive their CG loop from Python
+and the tearing and contact passes run as parallel loops. Switching arch resets Taichi, so this
+module keeps its simulations to itself.
+"""
+
+import numpy as np
+import pytest
+
+import sandbox
+
+
+@pytest.fixture(scope="module", autouse=True)
+def vulkan():
+    try:
+        sandbox.init("vulkan")
+    except sandbox.BackendError as exc:  # pragma: no cover - depends on the machine
+        pytest.skip(f"no Vulkan driver: {exc}")
+
+
+@pytest.mark.parametrize("name", ["backward_euler", "bdf2"])
+def test_implicit_methods_on_the_stiff_cloth_at_50x_on_vulkan(name):
+    sim = sandbox.Simulation("scenes/stiff_cloth.yaml", arch="vulkan", integrator=name)
+    sim.dt = 50 * 4.1e-4
+    assert not sim.runs_fused   # parallel loops: the solver loop from Python
+    sim.step(20)
+    sim.check_divergence()
+    stats = sim.integrator.stats()
+    assert 10 < stats["cg_iterations"] < 200 and stats["cg_residual"] <= 1e-5
+
+
+def test_the_tear_scene_tears_across_the_pull_on_vulkan():
+    sim = sandbox.Simulation("scenes/tear.yaml", arch="vulkan")
+    sim.step(2200)
+    springs = sim.system.arrays.springs
+    across = np.flatnonzero(((springs % 20).min(axis=1) <= 9) & ((springs % 20).max(axis=1) >= 10))
+    np.testing.assert_array_equal(sim.system.broken_springs(), across)
+
+
+def test_the_heap_keeps_its_thickness_on_vulkan():
+    sim = sandbox.Simulation("scenes/cloth_heap.yaml", arch="vulkan")
+    arrays = sim.system.arrays
+    joined = np.eye(sim.system.n, dtype=bool)
+    joined[arrays.springs[:, 0], arrays.springs[:, 1]] = True
+    joined |= joined.T
+    closest = np.inf
+    for _ in range(10):
+        sim.step(120)
+        x = sim.positions()
+        closest = min(closest, float(np.linalg.norm(x[:, None] - x[None], axis=-1)[~joined].min()))
+    assert x[:, 1].max() < 0.3   # coming down, folding
+    assert 0.04 - 2e-4 < closest <= 0.0404
