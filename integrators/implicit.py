@@ -25,8 +25,10 @@ Where the solver loop runs:
 """
 
 import math
+from typing import Annotated
 
 import taichi as ti
+from pydantic import BaseModel, ConfigDict, Field, Strict
 
 from sandbox import runtime
 from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
@@ -37,6 +39,15 @@ __all__ = ["BackwardEuler", "BDF2"]
 _RZ, _RZ0, _PQ, _RZ_NEW = range(4)
 # the step's coefficients: g (the matrix), h_f (the force's weight), and the method's mode
 _G, _HF, _MODE = range(3)
+
+
+class NewtonCGParams(BaseModel):
+    """The solver's parameters (checked when a scene loads, with the file's line)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+    tolerance: Annotated[float, Field(ge=0, lt=1)] = Field(
+        1e-5, description="stop CG when the residual's M^-1 norm falls below this fraction of its start")
+    max_iterations: Annotated[int, Strict(), Field(ge=1)] = Field(200, description="at most this many CG iterations a step")
 
 
 @ti.data_oriented
@@ -51,12 +62,11 @@ class NewtonCG(Integrator):
         max_iterations: at most this many CG iterations a step.
     """
 
+    params_model = NewtonCGParams
+
     def __init__(self, tolerance: float = 1e-5, max_iterations: int = 200):
-        if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and 0 <= tolerance < 1):
-            raise ValueError(f"tolerance must be a number in [0, 1), got {tolerance!r}")
-        if isinstance(max_iterations, bool) or not isinstance(max_iterations, int) or max_iterations < 1:
-            raise ValueError(f"max_iterations must be a whole number >= 1, got {max_iterations!r}")
-        self.tolerance, self.max_iterations = float(tolerance), max_iterations
+        params = NewtonCGParams(tolerance=tolerance, max_iterations=max_iterations)
+        self.tolerance, self.max_iterations = float(params.tolerance), params.max_iterations
 
     def bind(self, system) -> None:
         n, fp = system.n, system.dtype

@@ -101,6 +101,14 @@ def test_step_mode_drives_the_solver_from_python_with_the_same_result(name):
     assert abs(s1["cg_iterations"] - s0["cg_iterations"]) <= 1 and s1["cg_residual"] <= 1e-10
 
 
+def test_bad_solver_parameters_in_a_scene_file_name_line_and_key(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("dt: 0.001\nintegrator: {name: bdf2, tolerance: 2.0}\n"
+                    "bodies:\n  - {type: particles, particles: [{position: [0, 0, 0]}]}\n")
+    with pytest.raises(sandbox.SceneError, match=r"bad.yaml:2:\d+: integrator.tolerance: expected a number < 1"):
+        sandbox.load_scene(path)
+
+
 def test_tolerance_from_the_scene_file():
     scene = oscillator_scene()
     scene["integrator"] = {"name": "backward_euler", "tolerance": 1e-3, "max_iterations": 7}

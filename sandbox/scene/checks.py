@@ -108,6 +108,13 @@ def _integrator_issues(spec: str | IntegratorSpec) -> list[tuple[tuple, str]]:
             close = difflib.get_close_matches(key, accepted, n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
             issues.append((("integrator", key), f"integrator '{name}' has no parameter '{key}'{hint} ({takes})"))
+    model = getattr(cls, "params_model", None)
+    if model is not None and not issues:   # values, with the key of each bad one (as for constraints)
+        try:
+            _validate_params(model, params)
+        except ValidationError as exc:
+            for error in exc.errors():
+                issues.append((("integrator", *error["loc"]), _error_message(error, sorted(model.model_fields))))
     return issues
 
 
