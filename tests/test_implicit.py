@@ -56,7 +56,7 @@ def test_solver_statistics_and_limits(stiff_at_50x):
     stats = stiff_at_50x.integrator.stats()
     assert 10 < stats["cg_iterations"] < stiff_at_50x.integrator.max_iterations
     assert 0 < stats["cg_residual"] <= stiff_at_50x.integrator.tolerance
-    sim = sandbox.Simulation(SCENE)
+    sim = sandbox.Simulation(SCENE, precision="f64")   # (f32 would reset Taichi under the fixture)
     sim.set_integrator(stiff_at_50x.integrator_name, max_iterations=3)
     sim.dt = 50 * SYMPLECTIC_LIMIT
     sim.step()
