@@ -20,7 +20,7 @@ class SymplecticEuler(Integrator):
 
     def plan(self) -> list:
         s = self.system
-        return [Evaluate(s.x, s.v, s.a), Update(self._kick_drift, pointwise=True)]
+        return [Evaluate(s.x, s.v, s.a), Update(self._kick_drift)]
 
     @ti.func
     def _kick_drift(self, p, dt):

@@ -39,7 +39,7 @@ class Verlet(Integrator):
 
     def plan(self) -> list:
         s = self.system
-        return [Evaluate(s.x, s.v, s.a), Update(self._advance, pointwise=True), Once(self.history.remember)]
+        return [Evaluate(s.x, s.v, s.a), Update(self._advance), Once(self.history.remember)]
 
     @ti.func
     def _advance(self, p, dt):
@@ -80,8 +80,8 @@ class VelocityVerlet(Integrator):
 
     def plan(self) -> list:
         s = self.system
-        return [Evaluate(s.x, s.v, s.a), Update(self._drift, pointwise=True),
-                Evaluate(s.x, self.v_pred, self.a_new, 1.0), Update(self._kick, pointwise=True)]
+        return [Evaluate(s.x, s.v, s.a), Update(self._drift), Evaluate(s.x, self.v_pred, self.a_new, 1.0),
+                Update(self._kick)]
 
     @ti.func
     def _drift(self, p, dt):

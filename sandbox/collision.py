@@ -178,8 +178,6 @@ class Collision(Constraint, ForceTerm):
 
     # -- repulsion force (a fused ForceTerm) --------------------------------------------
 
-    pointwise = True   # each particle against the obstacles alone
-
     @ti.func
     def acceleration(self, x, v, p, t):
         acc = ti.Vector.zero(self.system.dtype, 3)

@@ -46,15 +46,10 @@ class Update:
     """A stage of an integrator's plan: ``func(p, dt)`` (or ``func(p, dt, arg)``) for every particle.
 
     ``func`` is a ``ti.func`` of the integrator; ``arg`` a compile-time value (a stage index).
-    ``pointwise=True`` promises that ``func`` reads and writes particle ``p``'s entries of
-    per-particle fields and no other particle's (0-d fields it may read): the compiled step then
-    runs it inside the loop of the :class:`Evaluate` before it, as soon as particle ``p``'s
-    acceleration is known (a pass over memory saved; the same numbers).
     """
 
     func: Callable
     arg: Any = None
-    pointwise: bool = False
 
 
 @dataclass(frozen=True)
@@ -189,32 +184,15 @@ class Integrator:
     def advance(self, dt, t):
         """One step of the plan inside a compiled kernel (the simulation's step calls it)."""
         for k in ti.static(range(len(self._plan))):
-            if ti.static(k in self._fused_stages()):
-                pass   # run inside the evaluation before it
-            elif ti.static(isinstance(self._plan[k], Evaluate)):
-                self.system.accelerations_then(self._plan[k].x, self._plan[k].v, self._plan[k].a,
-                                               t + self._plan[k].c * dt, ti.static(self._then(k)), dt)
+            if ti.static(isinstance(self._plan[k], Evaluate)):
+                self.system.accelerations(self._plan[k].x, self._plan[k].v, self._plan[k].a,
+                                          t + self._plan[k].c * dt)
             elif ti.static(isinstance(self._plan[k], Differential)):
                 self.system.force_differential(self._plan[k].x, self._plan[k].v, self._plan[k].dx,
                                                self._plan[k].dv, self._plan[k].df, t + self._plan[k].c * dt,
                                                ti.static(self._plan[k].definite))
             else:
                 self._stage(k, dt, t)
-
-    def _then(self, k: int) -> tuple:
-        """The pointwise updates right after evaluation ``k`` that run in its last loop (compile time)."""
-        if not self.system.pointwise_forces():
-            return ()
-        then = []
-        for stage in self._plan[k + 1:]:
-            if not (isinstance(stage, Update) and stage.pointwise):
-                break
-            then.append(stage)
-        return tuple(then)
-
-    def _fused_stages(self) -> set[int]:
-        return {k + 1 + j for k, stage in enumerate(self._plan) if isinstance(stage, Evaluate)
-                for j in range(len(self._then(k)))}
 
     @ti.func
     def _stage(self, k: ti.template(), dt, t):
@@ -308,9 +286,8 @@ class ExplicitRK(Integrator):
             if self._on_state[i]:
                 stages.append(Evaluate(system.x, system.v, self.kv[i], 0.0))
             else:
-                stages += [Update(self._trial, i, pointwise=True),
-                           Evaluate(self.xt, self.kx[i], self.kv[i], self.tableau.c[i])]
-        return stages + [Update(self._combine, pointwise=True)]
+                stages += [Update(self._trial, i), Evaluate(self.xt, self.kx[i], self.kv[i], self.tableau.c[i])]
+        return stages + [Update(self._combine)]
 
     @ti.func
     def _trial(self, p, dt, i: ti.template()):

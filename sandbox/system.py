@@ -69,9 +69,6 @@ class ForceTerm:
 
     #: ``@ti.func acceleration(self, x, v, p, t) -> ti.Vector`` in fused terms
     acceleration = None
-    #: True when ``acceleration(x, v, p, t)`` reads the state of particle ``p`` alone (not its
-    #: neighbours'): an integrator's pointwise update may then run in the force's last loop
-    pointwise = False
 
     def add_acceleration(self, system, x, v, a, t: float) -> None:
         if not is_fused_term(self):
@@ -90,10 +87,6 @@ class ForceTerm:
 def _threads() -> int:
     """CPU threads this process may run on."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
-def _without_arg(stage) -> bool:
-    return stage.arg is None   # ('is' is no operator of Taichi scope)
 
 
 @ti.func
@@ -491,15 +484,7 @@ class ParticleSystem:
         shape of :attr:`x` (the integrator's own trial fields).
         """
         # springs break only on the state itself, never at an integrator's trial state
-        self._spring_pass(FORCE, x, v, x, v, a, t, ti.static(self.tearing and _same(x, self.x)), (), 0.0)
-
-    @ti.func
-    def accelerations_then(self, x, v, a, t, then: ti.template(), dt):
-        """:meth:`accelerations`, with each of the pointwise plan stages ``then`` (``Update`` s whose
-        ``func(p, dt[, arg])`` touches particle ``p`` alone) run for a particle as soon as its
-        acceleration is known, in the same loop: a pass over memory saved per stage. Only when
-        :meth:`pointwise_forces` (a force term reading a neighbour would see it updated)."""
-        self._spring_pass(FORCE, x, v, x, v, a, t, ti.static(self.tearing and _same(x, self.x)), then, dt)
+        self._spring_pass(FORCE, x, v, x, v, a, t, ti.static(self.tearing and _same(x, self.x)))
 
     @ti.func
     def force_differential(self, x, v, dx, dv, df, t, definite: ti.template()):
@@ -512,11 +497,10 @@ class ParticleSystem:
         ``definite`` (compile time) keeps the position part symmetric negative semi-definite (see
         :meth:`_spring_differential`); without it the product is the exact Jacobian's.
         """
-        self._spring_pass(ti.static(DEFINITE if definite else DIFFERENTIAL), x, v, dx, dv, df, t, False, (), 0.0)
+        self._spring_pass(ti.static(DEFINITE if definite else DIFFERENTIAL), x, v, dx, dv, df, t, False)
 
     @ti.func
-    def _spring_pass(self, mode: ti.template(), x, v, dx, dv, out, t, tear: ti.template(), then: ti.template(),
-                     dt):
+    def _spring_pass(self, mode: ti.template(), x, v, dx, dv, out, t, tear: ti.template()):
         # the springs' forces (mode FORCE: out = accelerations) or their change (out = force differential),
         # each spring evaluated once and gathered per particle, without atomics
         if ti.static(self.n_csr_springs > 0):
@@ -564,7 +548,7 @@ class ParticleSystem:
                     f += self._grid_force[p, h]
                     if 0 <= i - di < nx and 0 <= j - dj < ny:
                         f -= self._grid_force[p - dj * nx - di, h]
-                self._finish_particle(mode, x, v, dx, dv, out, p, f, t, then, dt)
+                self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
         if ti.static(self.n_loose > 0):
             ti.loop_config(serialize=self.serial_forces)
             for k in range(self.n_loose):
@@ -578,7 +562,7 @@ class ParticleSystem:
                         f += self.spring_force[s - 1]
                     else:
                         f -= self.spring_force[-s - 1]
-                self._finish_particle(mode, x, v, dx, dv, out, p, f, t, then, dt)
+                self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
 
     @ti.func
     def _intact(self, s, xi, xj, tear: ti.template()):
@@ -593,24 +577,15 @@ class ParticleSystem:
         return alive
 
     @ti.func
-    def _finish_particle(self, mode: ti.template(), x, v, dx, dv, out, p, f, t, then: ti.template(), dt):
+    def _finish_particle(self, mode: ti.template(), x, v, dx, dv, out, p, f, t):
         if ti.static(mode == FORCE):
             out[p] = self._free_acceleration(x, v, p, f, t)
         else:
             out[p] = self._free_differential(x, v, dx, dv, p, f, t)
-        for stage in ti.static(then):   # pointwise plan stages fused into this loop
-            if ti.static(_without_arg(stage)):
-                stage.func(p, dt)
-            else:
-                stage.func(p, dt, stage.arg)
 
     def fused_terms(self) -> list[ForceTerm]:
         """The force terms that compiled steps inline (in order)."""
         return [term for term in self.force_terms if is_fused_term(term)]
-
-    def pointwise_forces(self) -> bool:
-        """True when every fused force term reads only its own particle (see :attr:`ForceTerm.pointwise`)."""
-        return all(getattr(term, "pointwise", False) for term in self.fused_terms())
 
     def differential_terms(self) -> list[ForceTerm]:
         """The fused force terms that define ``differential`` (see :meth:`force_differential`)."""

@@ -74,8 +74,6 @@ class Wind(ForceTerm):
     def active(self) -> bool:
         return bool(self._values.get("enabled")) and float(self._values.get("speed", 0.0)) > 0.0
 
-    pointwise = True   # the air at the particle, against its own velocity
-
     @ti.func
     def acceleration(self, x, v, p, t):
         w = ti.static(self._field)

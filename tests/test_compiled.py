@@ -101,8 +101,6 @@ def test_compiled_frame_and_step_modes_match_the_python_path_on_the_cape(method)
         assert sim.runs_fused == (mode != "python")
         if mode != "python":
             assert sim._compiled.frame_mode == (mode == "frame")
-            # wind and the obstacles' repulsion read their own particle: the update runs in the force loop
-            assert sim.integrator._fused_stages() == {1}
         runs[mode] = (sim.positions(), sim.velocities(), sim.time, sim.constraint_iterations)
     x, v, t, used = runs["python"]
     assert np.ptp(x, axis=0).max() > 0.5 and np.abs(v).max() > 0.5   # the cape moved
