@@ -116,6 +116,11 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--screenshot", type=Path, metavar="FILE.png", help="save the last frame as PNG on exit")
     view.add_argument("--quit-after", type=_positive(float), metavar="SECONDS",
                       help="close once the simulated time reaches SECONDS")
+    from .lectures.commands import integrator_list
+
+    view.add_argument("--integrators", type=integrator_list, metavar="A,B,...",
+                      help="one copy of the scene per integrator, side by side in one window with one pause, "
+                           "step and reset (compare's tiles; needs Python's tkinter)")
     view.set_defaults(func=_view)
 
     render = sub.add_parser("render", parents=[running, overrides], help="render a video headless",
@@ -230,6 +235,11 @@ def _view(args) -> int:
 
     adaptive = args.fps is None  # without --fps, a slow display shows every m-th frame of 60 fps
     args.fps = 60.0 if adaptive else args.fps
+    if args.integrators:  # tiles side by side: sandbox/lectures/compare_view.py
+        from .lectures.commands import view_integrators
+
+        args.fps = 30.0 if adaptive else args.fps  # four tiles drawn off-screen: 30 frames a second at most
+        return view_integrators(args)
     scene = _on_frames(args, _load(args))
     for option, path in (("--state-dump", args.state_dump), ("--screenshot", args.screenshot)):
         folder = path.parent if path is not None else None

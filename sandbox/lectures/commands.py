@@ -10,10 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
-__all__ = ["add_commands"]
+__all__ = ["add_commands", "add_batch_options", "integrator_list", "run_batch", "render_batch", "view_integrators"]
 
 
-def _integrator_list(text: str) -> str:
+def integrator_list(text: str) -> str:
     # syntax only: the registry (and Taichi) is not imported while parsing; names resolve at run time
     names = [part.strip() for part in text.split(",")]
     if any(not name for name in names):
@@ -47,7 +47,7 @@ def add_commands(sub, overrides, positive) -> None:
     lecture = argparse.ArgumentParser(add_help=False)
     lecture.add_argument("scenes", nargs="*", type=Path, metavar="SCENE",
                          help="scene files (YAML); default: the built-in cape scene")
-    lecture.add_argument("--integrators", type=_integrator_list, metavar="A,B,...",
+    lecture.add_argument("--integrators", type=integrator_list, metavar="A,B,...",
                          help="comma-separated integrator ids (default: every registered integrator)")
     lecture.add_argument("--dt", type=positive(float), metavar="DT", help="time step [s] instead of the scene's")
     lecture.add_argument("--arch", choices=ARCHS, default="cpu", help="Taichi backend (default: cpu)")
@@ -445,4 +445,22 @@ def _residual(args) -> int:
     if args.csv is not None:
         write_csv(args.csv, studies)
         print(f"wrote {args.csv}")
+    return EXIT_OK
+
+
+def view_integrators(args) -> int:
+    """``view SCENE --integrators A,B,...``: compare's tiles in one window (see :mod:`.compare_view`)."""
+    from ..cli import EXIT_OK, _load, _on_frames
+    from ..simulation import Simulation
+    from ..viewer.window import check_display
+    from .common import integrator_names
+    from .compare import CompareGrid
+    from .compare_view import CompareView
+
+    names = integrator_names(args.integrators)
+    scene = _on_frames(args, _load(args))
+    check_display()  # before compiling anything
+    sims = [Simulation(scene, arch=args.arch, precision=args.precision, integrator=name) for name in names]
+    grid = CompareGrid(sims, args.size, args.quit_after or 10.0)
+    CompareView(grid, args.fps, paused=args.paused, quit_after=args.quit_after, screenshot=args.screenshot).run()
     return EXIT_OK

@@ -60,7 +60,7 @@ class CompareGrid:
     Args:
         sims: the simulations (same scene, each with its integrator).
         size: the video's size [px]; the grid takes the largest even tiles that fit.
-        duration: the video's length [s] (the strips' time axis).
+        duration: the video's length [s] (the strips' time axis; longer runs compress it).
     """
 
     def __init__(self, sims, size: tuple[int, int], duration: float):
@@ -154,10 +154,11 @@ class CompareGrid:
         energy = np.asarray(tile.energy)
         scale = max(abs(energy[0]), 1e-12)
         values = np.arcsinh((energy - energy[0]) / scale * 100.0)  # 1 % of a change is a visible step
-        span = max(float(np.max(np.abs(values))), 1.0)
+        height = max(float(np.max(np.abs(values))), 1.0)
         mid, half = (top + h) / 2, (h - top) / 2 - pad
-        xs = np.asarray(tile.times) / max(self.duration, 1e-12) * (w - 2 * pad) + pad
-        ys = mid - values / span * half
+        span = max(self.duration, tile.times[-1], 1e-12)  # a viewer running past it compresses the strip
+        xs = np.asarray(tile.times) / span * (w - 2 * pad) + pad
+        ys = mid - values / height * half
         draw.line([(0, mid), (w, mid)], fill=(120, 120, 120, 200), width=1)
         if len(xs) > 1:
             draw.line(list(zip(xs.tolist(), ys.tolist())), fill=STRIP_LINE, width=2)
