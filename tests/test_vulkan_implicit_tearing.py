@@ -7,16 +7,9 @@ module keeps its simulations to itself.
 
 import numpy as np
 import pytest
+from test_vulkan import vulkan  # noqa: F401  (the module's autouse fixture: Vulkan, or skip)
 
 import sandbox
-
-
-@pytest.fixture(scope="module", autouse=True)
-def vulkan():
-    try:
-        sandbox.init("vulkan")
-    except sandbox.BackendError as exc:  # pragma: no cover - depends on the machine
-        pytest.skip(f"no Vulkan driver: {exc}")
 
 
 @pytest.mark.parametrize("name", ["backward_euler", "bdf2"])
