@@ -59,3 +59,14 @@ wait $pid
     difference = np.abs(image[scene_rows, :160] - image[scene_rows, 160:]).max(axis=2).mean()
     # paused: both copies still at their common start; running: explicit Euler has left the circle
     assert (difference > 0.005) == moved
+
+
+def test_missing_tkinter_is_named_before_anything_is_built(monkeypatch, capsys):
+    import sandbox
+    from sandbox.cli import main
+
+    monkeypatch.setenv("DISPLAY", ":12345")  # a display is there (as far as the check can tell)
+    monkeypatch.setitem(sys.modules, "tkinter", None)
+    monkeypatch.setattr(sandbox.Simulation, "__init__", lambda *a, **k: pytest.fail("built before the check"))
+    assert main(["view", str(SPIRAL), "--integrators", "explicit_euler,rk4"]) == 4
+    assert "apt-get install python3-tk" in capsys.readouterr().err

@@ -460,6 +460,7 @@ def view_integrators(args) -> int:
     names = integrator_names(args.integrators)
     scene = _on_frames(args, _load(args))
     check_display()  # before compiling anything
+    CompareView.toolkit()
     sims = [Simulation(scene, arch=args.arch, precision=args.precision, integrator=name) for name in names]
     grid = CompareGrid(sims, args.size, args.quit_after or 10.0)
     CompareView(grid, args.fps, paused=args.paused, quit_after=args.quit_after, screenshot=args.screenshot).run()

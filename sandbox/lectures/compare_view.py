@@ -35,9 +35,11 @@ class CompareView:
         self.quit_after, self.screenshot = quit_after, screenshot
         self.frame, self._step, self._image = 0, False, None
 
-    def run(self) -> None:
+    @staticmethod
+    def toolkit():
+        """``(tkinter, PIL.Image, PIL.ImageTk)``, or :class:`~.common.MissingExtra` saying how to get Tk."""
         try:
-            import tkinter as tk
+            import tkinter
 
             from PIL import Image, ImageTk
         except ImportError:
@@ -46,6 +48,10 @@ class CompareView:
             raise MissingExtra("view --integrators shows its tiles in a Tk window and needs Python's tkinter "
                                "(Debian and Ubuntu: apt-get install python3-tk); 'cloth-sandbox compare' makes "
                                "the same picture as a video without it") from None
+        return tkinter, Image, ImageTk
+
+    def run(self) -> None:
+        tk, Image, ImageTk = self.toolkit()
 
         self._Image, self._ImageTk = Image, ImageTk
         self.root = tk.Tk()
