@@ -134,7 +134,7 @@ class Distance(Constraint):
                 names = ", ".join(b.name for b in arrays.bodies)
                 raise ValueError(f"no body '{self.body}' (bodies: {names})")
             in_body = np.zeros_like(keep)
-            in_body[layouts[0].first_spring:layouts[0].first_spring + layouts[0].spring_count] = True
+            in_body[layouts[0].first_spring:layouts[0].first_spring + layouts[0].n_springs] = True
             keep &= in_body
         return arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep], arrays.family[keep]
 
@@ -149,7 +149,7 @@ class Distance(Constraint):
         self.bounds = np.searchsorted(colours[order], np.arange(colours.max() + 2 if self.count else 1)).tolist()
         m = max(self.count, 1)
         self.ends = ti.Vector.field(2, ti.i32, m)
-        self.rest = ti.field(system.dtype, m)
+        self.rest_length = ti.field(system.dtype, m)
         if self.count:
             ends, lengths = pairs.astype(np.int32), system.to_float(rest)
             runtime.write(lambda: self._load(ends, lengths))
@@ -178,7 +178,7 @@ class Distance(Constraint):
     def _load(self, ends: ti.types.ndarray(), lengths: ti.types.ndarray()):
         for k in range(ends.shape[0]):
             self.ends[k] = ti.Vector([ends[k, 0], ends[k, 1]])
-            self.rest[k] = lengths[k]
+            self.rest_length[k] = lengths[k]
 
     @ti.kernel
     def _load_jacobi(self, starts: ti.types.ndarray(), entries: ti.types.ndarray()):
@@ -193,9 +193,9 @@ class Distance(Constraint):
     @ti.func
     def _violation(self, k, length, limit, inequality):
         """C = |d| - l0, or max(|d| - limit l0, 0) for the inequality."""
-        c = length - self.rest[k]
+        c = length - self.rest_length[k]
         if inequality:
-            c = ti.max(length - limit * self.rest[k], 0.0)
+            c = ti.max(length - limit * self.rest_length[k], 0.0)
         return c
 
     @ti.func
@@ -208,7 +208,7 @@ class Distance(Constraint):
         length2 = d.norm_sqr()
         active = w_sum > 0 and length2 > 1e-24
         if ti.static(inequality):  # a slack pair costs no square root and moves nothing
-            reach = limit * self.rest[k]
+            reach = limit * self.rest_length[k]
             active = active and length2 > reach * reach
         if active:
             inv_length = ti.rsqrt(length2)

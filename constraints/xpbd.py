@@ -132,7 +132,7 @@ class XPBD(Distance):
         if not self.count:
             return 0.0
         x, ends = self.system.x.to_numpy().astype(np.float64), self.ends.to_numpy()[:self.count]
-        c = np.linalg.norm(x[ends[:, 1]] - x[ends[:, 0]], axis=1) - self.rest.to_numpy()[:self.count]
+        c = np.linalg.norm(x[ends[:, 1]] - x[ends[:, 0]], axis=1) - self.rest_length.to_numpy()[:self.count]
         alpha = self.compliance.to_numpy()[:self.count].astype(np.float64)
         soft = alpha > 0
         return float(np.sum(c[soft] ** 2 / (2 * alpha[soft])))
@@ -155,7 +155,7 @@ class XPBD(Distance):
         if w_sum > 0 and length2 > 1e-24:
             inv_length = ti.rsqrt(length2)
             alpha = self.compliance[k] * inv_dt2
-            dlambda = -(length2 * inv_length - self.rest[k] + alpha * self.lam[k]) / (w_sum + alpha)
+            dlambda = -(length2 * inv_length - self.rest_length[k] + alpha * self.lam[k]) / (w_sum + alpha)
             self.lam[k] += dlambda
             step = dlambda * inv_length * d
             if w[i] > 0:
@@ -192,6 +192,6 @@ class XPBD(Distance):
             x = ti.static(self.system.x)
             for k in range(self.count):
                 i, j = self.ends[k][0], self.ends[k][1]
-                c = (x[j] - x[i]).norm() - self.rest[k]
+                c = (x[j] - x[i]).norm() - self.rest_length[k]
                 ti.atomic_max(worst, ti.abs(c + self.compliance[k] * self.inv_dt2[None] * self.lam[k]))
         return worst

@@ -28,15 +28,15 @@ class BodyLayout:
     type: str
     name: str
     first_particle: int
-    particle_count: int
+    n: int
     first_spring: int
-    spring_count: int
+    n_springs: int
     grid: tuple[int, int] | None = None          # (nx, ny) for a cloth
     triangles: np.ndarray | None = None           # (T, 3) global particle indices, cloth only
 
     @property
     def particles(self) -> range:
-        return range(self.first_particle, self.first_particle + self.particle_count)
+        return range(self.first_particle, self.first_particle + self.n)
 
 
 @dataclass
@@ -165,8 +165,8 @@ def build_arrays(scene: Scene) -> SystemArrays:
             moving += [(np.asarray(cloth_pin_indices(body, [pin]), dtype=np.int64) + n_particles, pin.motion)
                        for pin in body.pins if isinstance(pin, PinGroup) and pin.motion is not None]
         bodies.append(layout)
-        n_particles += layout.particle_count
-        n_springs += layout.spring_count
+        n_particles += layout.n
+        n_springs += layout.n_springs
     cat = np.concatenate
     return SystemArrays(cat(pos), cat(vel), cat(mass), cat(pinned), cat(springs).reshape(-1, 2).astype(np.int32),
                         cat(rest), cat(ks), cat(kd), cat(strain), cat(family).astype(np.int32), bodies, moving,

@@ -91,8 +91,8 @@ def _threads() -> int:
 
 @ti.func
 def _set_record(records: ti.template(), at, values: ti.template(), row):
-    """A spring record's ``(rest, ks, kd, k_scale)`` from row ``row`` of an ``(S, 4)`` array."""
-    records[at].rest, records[at].ks = values[row, 0], values[row, 1]
+    """A spring record's ``(rest_length, ks, kd, k_scale)`` from row ``row`` of an ``(S, 4)`` array."""
+    records[at].rest_length, records[at].ks = values[row, 0], values[row, 1]
     records[at].kd, records[at].k_scale = values[row, 2], values[row, 3]
 
 
@@ -116,7 +116,7 @@ class ParticleSystem:
         x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)``.
         mass, inv_mass: [kg] and [1/kg]; ``inv_mass == 0`` marks a pinned particle.
         a: acceleration scratch field [m/s^2] for integrators that need one.
-        springs: one struct per spring (``i``, ``j``, ``rest``, ``ks``, ``kd``, ``k_scale``);
+        springs: one struct per spring (``i``, ``j``, ``rest_length``, ``ks``, ``kd``, ``k_scale``);
             ``rest_length``, ``ks``, ``kd`` are views of its members. ``k_scale`` is
             ``1 / l0`` for the strain model and 1 for hooke.
         gravity, drag: runtime parameters (assigning them takes effect at the next step).
@@ -158,9 +158,9 @@ class ParticleSystem:
         self.a = ti.Vector.field(3, fp, n)
         self.mass = ti.field(fp, n)
         self.inv_mass = ti.field(fp, n)
-        record = ti.types.struct(i=ti.i32, j=ti.i32, rest=fp, ks=fp, kd=fp, k_scale=fp)
+        record = ti.types.struct(i=ti.i32, j=ti.i32, rest_length=fp, ks=fp, kd=fp, k_scale=fp)
         self.springs = record.field(shape=s)
-        self.rest_length, self.ks, self.kd = self.springs.rest, self.springs.ks, self.springs.kd
+        self.rest_length, self.ks, self.kd = self.springs.rest_length, self.springs.ks, self.springs.kd
         self._env = ti.field(fp, 4)  # gravity x, y, z [m/s^2] and drag [N s/m]: runtime values
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
         runtime.write(self._set_env)
@@ -175,8 +175,8 @@ class ParticleSystem:
         gridded = np.zeros(self.n, dtype=bool)
         on_grid = np.zeros(self.n_springs, dtype=bool)
         for body in self.grids:
-            gridded[body.first_particle:body.first_particle + body.particle_count] = True
-            on_grid[body.first_spring:body.first_spring + body.spring_count] = True
+            gridded[body.first_particle:body.first_particle + body.n] = True
+            on_grid[body.first_spring:body.first_spring + body.n_springs] = True
         self._csr_index = np.flatnonzero(~on_grid)
         self.n_csr_springs = len(self._csr_index)
         loose = np.flatnonzero(~gridded)
@@ -245,7 +245,7 @@ class ParticleSystem:
         self._env[0], self._env[1], self._env[2], self._env[3] = gx, gy, gz, drag
 
     def _spring_table(self, index=None) -> tuple[np.ndarray, np.ndarray]:
-        """Ends ``(S, 2)`` and ``(rest, ks, kd, k_scale)`` ``(S, 4)`` of the springs (a subset by ``index``)."""
+        """Ends ``(S, 2)`` and ``(rest_length, ks, kd, k_scale)`` ``(S, 4)`` of the springs (or those at ``index``)."""
         a = self.arrays
         index = slice(None) if index is None else index
         fks, fkd = self._scales
@@ -261,7 +261,7 @@ class ParticleSystem:
         table[:, :, 3] = 1.0
         for g, body in enumerate(self.grids):
             nx, ny = body.grid
-            first, springs = body.first_particle, slice(body.first_spring, body.first_spring + body.spring_count)
+            first, springs = body.first_particle, slice(body.first_spring, body.first_spring + body.n_springs)
             pos = arrays.positions
             across = pos[first + 1] - pos[first] if nx > 1 else np.zeros(3)
             down = pos[first + nx] - pos[first] if ny > 1 else np.zeros(3)
@@ -507,7 +507,7 @@ class ParticleSystem:
             ti.loop_config(serialize=self.serial_forces)
             for s in range(self.n_csr_springs):
                 spring = self._csr[s]
-                f = self._pair(mode, spring.rest, spring.ks * spring.k_scale, spring.kd,
+                f = self._pair(mode, spring.rest_length, spring.ks * spring.k_scale, spring.kd,
                                x, v, dx, dv, spring.i, spring.j, x[spring.i], v[spring.i])
                 if ti.static(self.tearing):
                     f *= self._intact(self._csr_id[s], x[spring.i], x[spring.j], tear)
@@ -521,7 +521,7 @@ class ParticleSystem:
             table = ti.Matrix.zero(self.dtype, ti.static(len(GRID_OFFSETS) // 2), 4)
             for h in ti.static(range(len(GRID_OFFSETS) // 2)):
                 record = self._grid_spring[g, 2 * h]
-                table[h, 0], table[h, 1] = record.rest, record.ks
+                table[h, 0], table[h, 1] = record.rest_length, record.ks
                 table[h, 2], table[h, 3] = record.kd, record.k_scale
             ti.loop_config(serialize=self.serial_forces)
             for k in range(nx * ny):
@@ -632,7 +632,7 @@ class ParticleSystem:
                         bad += 1
         for s in range(count):
             record = self.springs[s]
-            stretch = (self.x[record.j] - self.x[record.i]).norm() - record.rest
+            stretch = (self.x[record.j] - self.x[record.i]).norm() - record.rest_length
             energy = 0.5 * record.ks * record.k_scale * stretch * stretch
             if ti.static(self.tearing):
                 energy *= self.spring_alive[s]   # a broken spring stores nothing

@@ -385,7 +385,7 @@ def constraint_run(constraint, params: dict | None = None, steps: int = 300, sce
     # the free body: the last one without pins (its momentum changes only by gravity's impulse)
     free = np.zeros(len(arrays.masses), dtype=bool)
     for body in arrays.bodies[::-1]:
-        span = slice(body.first_particle, body.first_particle + body.particle_count)
+        span = slice(body.first_particle, body.first_particle + body.n)
         if not arrays.pinned[span].any():
             free[span] = True
             break

@@ -44,9 +44,9 @@ def mesh_parts(system) -> list[MeshPart]:
     parts, taken = [], set()
     springs = system.arrays.springs
     for body in system.bodies:
-        first, count = body.first_particle, body.particle_count
+        first, count = body.first_particle, body.n
         particles = np.arange(first, first + count)
-        own = springs[body.first_spring:body.first_spring + body.spring_count] - first
+        own = springs[body.first_spring:body.first_spring + body.n_springs] - first
         if body.grid is not None:
             nx, ny = body.grid
             i, j = np.meshgrid(np.arange(nx), np.arange(ny))  # row-major from the top-left corner

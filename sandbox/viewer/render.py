@@ -357,14 +357,14 @@ class SceneRenderer:
                 scene.lines(self.pos, width=1.0, indices=self.spring_indices, color=SPRING_COLOUR)
             else:
                 for body in self.loose:  # free-form bodies always show their springs
-                    if body.spring_count:
+                    if body.n_springs:
                         scene.lines(self.pos, width=2.0, indices=self.spring_indices, color=SPRING_COLOUR,
-                                    index_offset=2 * body.first_spring, index_count=2 * body.spring_count)
+                                    index_offset=2 * body.first_spring, index_count=2 * body.n_springs)
         if options.particles:
             scene.particles(self.pos, radius=max(self.radius, PARTICLE_PX * px), per_vertex_color=self.colour)
         for body in self.loose:
             scene.particles(self.pos, radius=LOOSE_PARTICLE_PX * px, per_vertex_color=self.colour,
-                            index_offset=body.first_particle, index_count=body.particle_count)
+                            index_offset=body.first_particle, index_count=body.n)
         if options.pins and self.n_pinned:
             # no bigger than a third of the cloth's spacing: a pinned edge stays a row of dots
             radius = min(PIN_PX * px, 0.33 * self.spacing) if self.spacing > 0 else PIN_PX * px
