@@ -20,7 +20,7 @@ _EXPORTS = {
     "Integrator": "integrator", "ExplicitRK": "integrator", "ButcherTableau": "integrator",
     "Evaluate": "integrator", "Differential": "integrator", "Update": "integrator", "Once": "integrator",
     "StepHistory": "integrator",
-    "Constraint": "constraint", "ForceTerm": "system", "ParticleSystem": "system",
+    "Constraint": "constraint", "ForceTerm": "forces", "ParticleSystem": "system",
     "register_integrator": "registry", "register_constraint": "registry", "integrators": "registry",
     "constraints": "registry", "integrator_class": "registry", "constraint_class": "registry",
     "integrator_plugins": "registry", "constraint_plugins": "registry",

@@ -30,7 +30,7 @@ import taichi as ti
 from . import runtime
 from .constraint import Constraint
 from .obstacles import BOX, CAPSULE, PLANE, SPHERE
-from .system import ForceTerm
+from .forces import ForceTerm
 
 __all__ = ["Collision"]
 

@@ -5,7 +5,7 @@ One step of a :class:`~sandbox.Simulation` is the recipe
 1. moving pins and obstacles take their pose for the step
    (:class:`~sandbox.motion.Kinematics`);
 2. **integrate**: the integrator advances ``x`` and ``v`` (forces, including
-   any repulsion :class:`~sandbox.system.ForceTerm`, are seen by every stage);
+   any repulsion :class:`~sandbox.forces.ForceTerm`, are seen by every stage);
 3. **project**: the positions after the step, ``x_free``, are moved onto the
    constraints by iterated relaxation (every constraint, in scene order,
    obstacle collision last, ``iterations`` times or until the residual is below
@@ -48,7 +48,7 @@ class Constraint:
        relaxation method (one of ``methods``) and Jacobi over-relaxation
        ``omega``: call ``super().bind(system, method, omega)`` (it sets
        ``self.system``, ``self.method`` and ``self.omega``), allocate fields
-       there, and add any :class:`~sandbox.system.ForceTerm` (a repulsion
+       there, and add any :class:`~sandbox.forces.ForceTerm` (a repulsion
        force) to ``system.force_terms`` so every acceleration evaluation sees it.
     5. Write the parts of a step either as ``ti.func`` methods (fast: set
        ``fused = True``; the simulation compiles them into its one kernel

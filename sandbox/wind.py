@@ -19,7 +19,7 @@ import taichi as ti
 
 from . import runtime
 from .scene import WindSpec
-from .system import ForceTerm
+from .forces import ForceTerm
 
 __all__ = ["Wind"]
 
@@ -28,7 +28,7 @@ _PARAMS = ("speed", "coupling", "gust", "gust_frequency", "enabled")
 
 @ti.data_oriented
 class Wind(ForceTerm):
-    """A fused :class:`~sandbox.system.ForceTerm` for the scene's ``wind:`` key.
+    """A fused :class:`~sandbox.forces.ForceTerm` for the scene's ``wind:`` key.
 
     The parameters are runtime values (fields): the viewer changes them
     between frames without recompiling the step.
