@@ -9,7 +9,6 @@ same clean-up. No input and no signal gives a traceback unless ``--debug``.
 """
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -17,53 +16,12 @@ import traceback
 import warnings
 from pathlib import Path
 
+from .commandline import (EXIT_CODES, EXIT_HANGUP, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_OK,  # noqa: F401
+                          EXIT_OUTPUT, EXIT_PLUGIN, EXIT_TERMINATED, EXIT_USAGE, EXIT_DIVERGED, default_scene, error,
+                          limit_arg, limits_of, load, on_frames, plugin_exit, positive_arg, run, size_arg)
+
 __all__ = ["main", "build_parser", "default_scene", "EXIT_OK", "EXIT_INTERNAL", "EXIT_USAGE", "EXIT_DIVERGED",
            "EXIT_OUTPUT", "EXIT_PLUGIN", "EXIT_INTERRUPTED", "EXIT_TERMINATED", "EXIT_HANGUP"]
-
-EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_DIVERGED, EXIT_OUTPUT, EXIT_PLUGIN = 0, 1, 2, 3, 4, 5
-EXIT_INTERRUPTED, EXIT_TERMINATED, EXIT_HANGUP = 128 + signal.SIGINT, 128 + signal.SIGTERM, 128 + signal.SIGHUP
-EXIT_CODES = ("0 ok, 1 internal error, 2 bad scene or usage, 3 the simulation diverged, 4 output/encoder/"
-              "display/backend failure, 5 a plugin failed, 130 interrupted, 143 terminated, 129 hung up")
-
-
-def default_scene() -> Path:
-    """The built-in cape scene: ``scenes/cape.yaml`` in a source checkout, else the package's copy of it."""
-    checkout = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
-    return checkout if checkout.is_file() else Path(__file__).parent / "data" / "cape.yaml"
-
-
-def _size(text: str) -> tuple[int, int]:
-    try:
-        w, h = (int(p) for p in text.lower().split("x"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT such as 1280x720, got '{text}'") from None
-    if w < 16 or h < 16 or w > 8192 or h > 8192:
-        raise argparse.ArgumentTypeError(f"the size must be between 16 and 8192 pixels per side, got {text}")
-    return w, h
-
-
-def _positive(kind, most: float = math.inf):
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-        if not (value > 0 and math.isfinite(value)):
-            raise argparse.ArgumentTypeError(f"expected a positive number, got '{text}'")
-        if value > most:
-            raise argparse.ArgumentTypeError(f"expected at most {most:g}, got '{text}'")
-        return value
-    return parse
-
-
-def _limit(text: str) -> str:
-    from .limits import LIMITS
-
-    try:
-        LIMITS.with_text(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     overrides.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                            help="override a scene value before validation, e.g. --set dt=0.0005 or "
                                 "--set bodies.0.springs.structural.ks=800 (repeatable; values are YAML)")
-    overrides.add_argument("--limit", dest="limits", action="append", default=[], type=_limit,
+    overrides.add_argument("--limit", dest="limits", action="append", default=[], type=limit_arg,
                            metavar="NAME=VALUE",
                            help="raise a resource limit: scene_bytes (16M), nesting (64), alias_values "
                                 "(100000), memory (default: what is available), substeps_per_frame (10000)")
@@ -94,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
                          help="scene file (YAML); default: the built-in cape scene")
     running.add_argument("--integrator", metavar="NAME",
                          help="integrator id, 'module:Class' or './file.py:Class' (see 'plugins')")
-    running.add_argument("--dt", type=_positive(float), metavar="DT", help="time step [s] instead of the scene's")
+    running.add_argument("--dt", type=positive_arg(float), metavar="DT", help="time step [s] instead of the scene's")
     running.add_argument("--arch", choices=ARCHS, default="cpu",
                          help="Taichi backend for the simulation (default: cpu; gpu picks CUDA, Vulkan or "
                               "Metal and falls back to the CPU)")
@@ -106,15 +64,15 @@ def build_parser() -> argparse.ArgumentParser:
                           description="Open the interactive GGUI viewer (needs a display and a Vulkan driver). "
                                       "Left drag grabs the cloth, right drag orbits, space pauses, r resets, "
                                       "i switches the integrator, p pins; the panel lists every control.")
-    view.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH", help="window size (1280x720)")
-    view.add_argument("--fps", type=_positive(float, most=1000), default=None,
+    view.add_argument("--size", type=size_arg, default=(1280, 720), metavar="WxH", help="window size (1280x720)")
+    view.add_argument("--fps", type=positive_arg(float, most=1000), default=None,
                       help="display frames per second, fixed (default: 60, or 30, 20, ... while the display "
                            "cannot keep up, so that time still runs at wall-clock speed)")
     view.add_argument("--paused", action="store_true", help="start paused")
     view.add_argument("--state-dump", type=Path, metavar="FILE",
                       help="write the viewer's state as JSON here on exit and on SIGUSR1 (for scripts/tests)")
     view.add_argument("--screenshot", type=Path, metavar="FILE.png", help="save the last frame as PNG on exit")
-    view.add_argument("--quit-after", type=_positive(float), metavar="SECONDS",
+    view.add_argument("--quit-after", type=positive_arg(float), metavar="SECONDS",
                       help="close once the simulated time reaches SECONDS")
     from .lectures.commands import integrator_list
 
@@ -129,11 +87,11 @@ def build_parser() -> argparse.ArgumentParser:
                                         "cape.mp4.")
     render.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
                         help="output file (default: the scene file's name with .mp4, in the current folder)")
-    render.add_argument("--duration", type=_positive(float), default=6.0, metavar="S",
+    render.add_argument("--duration", type=positive_arg(float), default=6.0, metavar="S",
                         help="simulated seconds to render (6)")
-    render.add_argument("--fps", type=_positive(float, most=1000), default=30.0, metavar="N",
+    render.add_argument("--fps", type=positive_arg(float, most=1000), default=30.0, metavar="N",
                         help="frames per second (30)")
-    render.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH",
+    render.add_argument("--size", type=size_arg, default=(1280, 720), metavar="WxH",
                         help="video size, rounded down to even numbers (1280x720)")
     render.add_argument("--quiet", action="store_true", help="no progress bar")
     render.add_argument("--no-caption", dest="caption", action="store_false",
@@ -168,59 +126,13 @@ def build_parser() -> argparse.ArgumentParser:
     plugins.set_defaults(func=_plugins)
 
     from .lectures.commands import add_commands  # stability, energy, ...: sandbox/lectures/
-    add_commands(sub, overrides, _positive)
+    add_commands(sub, overrides, positive_arg)
     from . import plugin_commands  # check, new: sandbox/plugin_commands.py
     plugin_commands.add_commands(sub, debugging)
     return parser
 
 
 # --------------------------------------------------------------------------- commands
-
-
-def _limits(args):
-    from .limits import LIMITS
-
-    limits = LIMITS
-    for text in getattr(args, "limits", []):
-        limits = limits.with_text(text)
-    return limits
-
-
-def _load(args):
-    from .scene import load_scene
-
-    overrides = list(args.overrides) + ([f"dt={args.dt!r}"] if args.dt is not None else [])
-    if getattr(args, "trail", None):
-        overrides.append(f"trail.particles=[{args.trail}]")
-    return load_scene(args.scene or default_scene(), overrides, precision=args.precision, limits=_limits(args))
-
-
-def _on_frames(args, scene):
-    """The scene with a dt that puts frames at exactly k / fps, within the substeps limit.
-
-    A dt that does not divide the frame would play the video (or the viewer) faster or slower than
-    real time, so the step becomes the nearest that does (``round(1 / (fps dt))`` substeps per frame,
-    or one step every ``round(fps dt)`` frames), and the change is said.
-    """
-    from .runner import frame_dt, substeps_per_frame
-    from .scene import SceneError, SceneIssue
-
-    fps, limits = args.fps, _limits(args)
-    dt = frame_dt(fps, scene.dt)
-    substeps = substeps_per_frame(fps, dt)
-    if substeps > limits.substeps_per_frame:
-        raise SceneError([SceneIssue("dt", f"{scene.dt:g} s takes {substeps:,} substeps per frame at {fps:g} "
-                                           f"fps, more than the limit of {limits.substeps_per_frame:,} (limit "
-                                           "substeps_per_frame): use a larger dt (--dt) or raise the limit with "
-                                           "--limit substeps_per_frame=N")])
-    if not math.isclose(dt, scene.dt, rel_tol=1e-9):
-        per = (f"{substeps} substeps per frame" if fps * dt < 1.5
-               else f"one step every {round(fps * dt)} frames")
-        print(f"cloth-sandbox: note: dt = {scene.dt:g} s is {1 / (fps * scene.dt):.3g} steps per frame at {fps:g} "
-              f"fps; using dt = {dt:.6g} s ({per}) so that frames fall at exactly k / {fps:g} s and time runs at "
-              f"its true speed (give a dt that divides 1/{fps:g} s to keep your own)", file=sys.stderr)
-        scene = scene.model_copy(update={"dt": dt})
-    return scene
 
 
 def _simulation(args, scene):
@@ -240,7 +152,7 @@ def _view(args) -> int:
 
         args.fps = 30.0 if adaptive else args.fps  # four tiles drawn off-screen: 30 frames a second at most
         return view_integrators(args)
-    scene = _on_frames(args, _load(args))
+    scene = on_frames(args, load(args))
     for option, path in (("--state-dump", args.state_dump), ("--screenshot", args.screenshot)):
         folder = path.parent if path is not None else None
         if folder is not None and not (folder.is_dir() and os.access(folder, os.W_OK)):
@@ -261,7 +173,7 @@ def _render(args) -> int:
 
     if args.more_scenes or args.sweep:  # several videos: sandbox/lectures/sweep.py
         return render_batch(args)
-    scene = _on_frames(args, _load(args))
+    scene = on_frames(args, load(args))
     output = args.output or Path(f"{args.scene.stem if args.scene else 'cape'}.mp4")  # the file's name, not the title
     frames = max(1, round(args.duration * args.fps))
     # checks the output before anything is built or simulated
@@ -282,7 +194,7 @@ def _validate(args) -> int:
     from .plugins import PluginError
     from .scene import SceneError, load_scene
 
-    status, limits = EXIT_OK, _limits(args)
+    status, limits = EXIT_OK, limits_of(args)
     for path in args.scenes:  # every file is checked, whatever an earlier one did
         try:
             scene = load_scene(path, args.overrides, precision=args.precision, limits=limits)
@@ -292,7 +204,7 @@ def _validate(args) -> int:
             for issue in exc.issues:
                 print(issue if issue.file else f"{path}: {issue}")
         except PluginError as exc:
-            status = max(status, _plugin_exit(exc))
+            status = max(status, plugin_exit(exc))
             print(f"{path}: {exc}")
         else:
             for problem in problems:
@@ -333,10 +245,6 @@ def _plugins(args) -> int:
 # --------------------------------------------------------------------------- entry point
 
 
-def _error(message: str) -> None:
-    print(f"cloth-sandbox: error: {message}", file=sys.stderr)
-
-
 class Signalled(KeyboardInterrupt):
     """A SIGINT, SIGTERM or SIGHUP, raised where the program is so that every clean-up runs."""
 
@@ -364,11 +272,6 @@ def _catch_signals() -> dict:
     return previous
 
 
-def _innermost(exc: BaseException) -> str:
-    frames = list(traceback.walk_tb(exc.__traceback__))
-    return f" ({frames[-1][0].f_code.co_filename}:{frames[-1][1]})" if frames else ""
-
-
 def main(argv=None) -> int:
     """Run the command line; returns the exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -378,7 +281,7 @@ def main(argv=None) -> int:
     except Signalled as exc:  # during start-up or a message; the command's own clean-up has run
         if "--debug" in argv:
             traceback.print_exc()
-        _error(_SIGNALS[exc.signum])
+        error(_SIGNALS[exc.signum])
         return 128 + exc.signum
     finally:
         for signum, handler in previous.items():
@@ -395,77 +298,13 @@ def _main(argv) -> int:
         parser.print_help()
         return EXIT_USAGE
     try:
-        return _run(args)
+        return run(args)
     except Signalled as exc:
         if args.debug:
             traceback.print_exc()
         kept = args.kept() if hasattr(args, "kept") else "no video was written"
-        _error(_SIGNALS[exc.signum] + (f"; {kept}" if args.command == "render" else ""))
+        error(_SIGNALS[exc.signum] + (f"; {kept}" if args.command == "render" else ""))
         return 128 + exc.signum
-
-
-def _plugin_exit(exc) -> int:
-    """5 for a plugin that was found and failed (or broke its contract), 2 for one not found."""
-    from .plugin_checks import PluginFault
-
-    return EXIT_PLUGIN if isinstance(exc, PluginFault) or exc.__cause__ is not None else EXIT_USAGE
-
-
-def _plugin_note(integrator: str) -> str:
-    """For a run that diverged: which plugin file was integrating, if not a built-in."""
-    from .registry import INTEGRATORS
-
-    origin = INTEGRATORS.origin(integrator)
-    if origin.startswith("built-in"):
-        return ""
-    return (f" (the integrator is the plugin {origin}; 'cloth-sandbox check {integrator}' tests its order, "
-            f"stability and finiteness)")
-
-
-def _run(args) -> int:
-    from .plugin_checks import describe_failure
-    from .plugins import PluginError
-    from .runtime import BackendError
-    from .scene import SceneError
-    from .simulation import Diverged
-    from .viewer.video import OutputError
-
-    try:
-        return args.func(args)
-    except Exception as exc:  # a Signalled is a BaseException: it goes on to _main, after the clean-up
-        if args.debug:
-            traceback.print_exc()
-        if isinstance(exc, SceneError):
-            scene = getattr(args, "scene", None) or default_scene()
-            _error(f"the scene {scene} cannot be used:")
-            for issue in exc.issues:
-                print(f"  {issue}", file=sys.stderr)
-            return EXIT_USAGE
-        if isinstance(exc, PluginError):  # found but failing to load is the plugin's fault, not found is usage
-            _error(str(exc))
-            return _plugin_exit(exc)
-        if isinstance(exc, Diverged):
-            partial = args.kept() if hasattr(args, "kept") else "no video was written"
-            _error(f"{exc}{_plugin_note(exc.integrator)}. The render stopped; {partial}.")
-            return EXIT_DIVERGED
-        if isinstance(exc, (OutputError, BackendError)):
-            _error(str(exc))
-            return EXIT_OUTPUT
-        hint = "" if args.debug else "; run with --debug for the traceback"
-        fault = describe_failure(exc, "a plugin failed")
-        if fault is not None:
-            _error(f"{fault}{hint}")
-            return EXIT_PLUGIN
-        _error(f"internal error: {type(exc).__name__}: {exc}{_innermost(exc)}{hint}; please report it")
-        return EXIT_INTERNAL
-    except SystemExit as exc:  # sys.exit in a plugin's step ends only the plugin's part, with its place
-        fault = describe_failure(exc, "a plugin failed")
-        if fault is None:
-            raise
-        if args.debug:
-            traceback.print_exc()
-        _error(str(fault))
-        return EXIT_PLUGIN
 
 
 if __name__ == "__main__":

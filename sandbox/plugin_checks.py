@@ -21,10 +21,13 @@ import traceback
 import sys
 from pathlib import Path
 
-from .plugins import PluginError
-
-__all__ = ["PluginFault", "contract_problems", "guarded_import", "plugin_location", "describe_failure",
+__all__ = ["PluginError", "PluginFault", "contract_problems", "guarded_import", "plugin_location", "describe_failure",
            "GUIDE"]
+
+
+class PluginError(LookupError):
+    """A plugin that cannot be found or loaded (raised by the resolver, :mod:`sandbox.plugins`)."""
+
 
 #: where the contracts are stated, for messages
 GUIDE = "docs/plugins.md"

@@ -4,6 +4,8 @@ run of a scene's plugins that ``validate`` does (see docs/plugins.md)."""
 import sys
 from pathlib import Path
 
+from .commandline import EXIT_OK, EXIT_PLUGIN, EXIT_USAGE
+
 __all__ = ["add_commands", "try_plugins", "SMOKE_STEPS"]
 
 #: steps ``validate`` runs each plugin a scene names
@@ -95,7 +97,6 @@ def _run_scene(scene, precision: str) -> None:
 
 
 def _check_cmd(args) -> int:
-    from .cli import EXIT_OK, EXIT_PLUGIN, EXIT_USAGE
     from .testing import check, format_table
 
     params = None
@@ -132,7 +133,6 @@ def _new_cmd(args) -> int:
     """Write the plugin skeleton, its scene and its test from the templates in sandbox/data/scaffold."""
     import re
 
-    from .cli import EXIT_OK, EXIT_USAGE
 
     name, kind = args.name, args.kind
     if not re.fullmatch(r"[a-z_][a-z0-9_]*", name):

@@ -19,16 +19,14 @@ from dataclasses import dataclass
 from importlib.metadata import entry_points
 from pathlib import Path
 
+from .plugin_checks import PluginError, PluginFault, contract_problems, guarded_import
+
 __all__ = ["Registry", "PluginError", "PluginInfo", "FILE_MODULE_PREFIX"]
 
 #: a plugin file is imported as the module ``FILE_MODULE_PREFIX + <hash of its absolute path>``
 FILE_MODULE_PREFIX = "cloth_sandbox_plugin_"
 #: "file <path>" while a plugin file runs: the origin of what it registers, in either registry
 _loading_origin: str | None = None
-
-
-class PluginError(LookupError):
-    """A plugin that cannot be found or loaded."""
 
 
 @dataclass(frozen=True)
@@ -179,7 +177,6 @@ class Registry:
             if self.base is not None and not issubclass(spec, self.base):
                 raise PluginError(f"{spec!r} is not a subclass of {self.base.__name__}")
             if spec not in self._checked:
-                from .plugin_checks import PluginFault, contract_problems
 
                 problems = contract_problems(spec)
                 if problems:
@@ -208,7 +205,6 @@ class Registry:
         raise PluginError(f"unknown {self.kind} '{spec}'{hint} Available: {', '.join(known)}")
 
     def _import(self, target: str, origin: str):
-        from .plugin_checks import PluginFault, guarded_import
 
         module_name, _, attr = target.partition(":")
         try:
@@ -234,7 +230,6 @@ class Registry:
 
     def _load_file(self, path: str, attr: str, reload: bool = False, pick: bool = True):
         global _loading_origin
-        from .plugin_checks import guarded_import
 
         file = Path(path).expanduser().absolute()
         if not file.exists():

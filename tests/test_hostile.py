@@ -208,7 +208,7 @@ def test_substeps_per_frame_are_limited_before_anything_is_built(tmp_path, capsy
     assert "--limit substeps_per_frame=N" in err and "Traceback" not in err
     assert not out.exists() and list(tmp_path.iterdir()) == [path]
     args = Namespace(fps=30.0, limits=["substeps_per_frame=40000"])
-    assert cli._on_frames(args, load_scene(path, ["dt=1e-6"])).dt == pytest.approx(1e-6, rel=1e-4)
+    assert cli.on_frames(args, load_scene(path, ["dt=1e-6"])).dt == pytest.approx(1e-6, rel=1e-4)
 
 
 def test_limit_option_is_checked(tmp_path, capsys):
@@ -225,11 +225,11 @@ def test_limit_option_is_checked(tmp_path, capsys):
 def test_a_dt_that_does_not_divide_the_frame_is_said_and_replaced(tmp_path, capsys):
     args = Namespace(fps=30.0, limits=[])
     scene = load_scene(scene_file(tmp_path, PAIR.replace("dt: 0.01", "dt: 0.02")))
-    assert cli._on_frames(args, scene).dt == 1 / 60  # 1.67 steps per frame: 2 of 1/60 s
+    assert cli.on_frames(args, scene).dt == 1 / 60  # 1.67 steps per frame: 2 of 1/60 s
     err = capsys.readouterr().err
     assert "note: dt = 0.02 s is 1.67 steps per frame at 30 fps; using dt = 0.0166667 s (2 substeps per frame)" in err
     exact = scene.model_copy(update={"dt": 1 / 300})
-    assert cli._on_frames(args, exact) is exact and capsys.readouterr().err == ""
+    assert cli.on_frames(args, exact) is exact and capsys.readouterr().err == ""
 
 
 def test_a_plugin_that_fails_is_exit_5_and_an_internal_error_exit_1(tmp_path, capsys, monkeypatch):

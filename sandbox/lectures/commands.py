@@ -3,12 +3,14 @@
 the batch runs (several scenes, ``--sweep``, ``--jobs``, ``--ray``) of those and of ``render``.
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
-:mod:`sandbox.cli` and raises what ``cli._run`` turns into the documented codes.
+:mod:`sandbox.cli` and raises what :func:`sandbox.commandline.run` turns into the documented codes.
 """
 
 import argparse
 import sys
 from pathlib import Path
+
+from ..commandline import EXIT_OK, default_scene, limits_of, load, on_frames, size_arg
 
 __all__ = ["add_commands", "add_batch_options", "integrator_list", "run_batch", "render_batch", "view_integrators"]
 
@@ -91,7 +93,6 @@ def add_commands(sub, overrides, positive) -> None:
                                  "--substeps: N substeps x M iterations against 1 x N M at the same passes)")
     energy.set_defaults(func=_energy)
 
-    from ..cli import _size
 
     compare = sub.add_parser(
         "compare", parents=[lecture, overrides], help="integrators side by side in one video",
@@ -105,7 +106,7 @@ def add_commands(sub, overrides, positive) -> None:
                          help="simulated seconds (6)")
     compare.add_argument("--fps", type=positive(float, most=1000), default=30.0, metavar="N",
                          help="frames per second (30)")
-    compare.add_argument("--size", type=_size, default=(1280, 720), metavar="WxH",
+    compare.add_argument("--size", type=size_arg, default=(1280, 720), metavar="WxH",
                          help="video size; the tiles are the largest even ones that fit (1280x720)")
     compare.add_argument("--precision", choices=PRECISIONS, default="f32", help="float precision (default f32)")
     compare.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -172,15 +173,13 @@ def _plot_target(args, default: str, what: str) -> Path | None:
 
 def _scenes(args):
     """``(path, scene)`` for each scene argument (the cape without one), with ``--set`` and ``--dt``."""
-    from ..cli import _load, default_scene
 
     for path in args.scenes or [default_scene()]:
-        args.scene = path  # the scene cli._run names in a SceneError
-        yield path, _load(args)
+        args.scene = path  # the scene commandline.run names in a SceneError
+        yield path, load(args)
 
 
 def _stability(args) -> int:
-    from ..cli import EXIT_OK
     from ..simulation import Simulation
     from ..viewer.video import check_output
     from .common import integrator_names
@@ -220,7 +219,6 @@ def _write_stability_csv(path: Path, rows) -> None:
 
 
 def _energy(args) -> int:
-    from ..cli import EXIT_OK
     from ..simulation import Simulation
     from .common import DEFAULT_COMPARISON, integrator_names
     from .energy import plot, record_energy, write_csv
@@ -270,7 +268,6 @@ def _per_scene(target, path, args):
 
 
 def _export(args) -> int:
-    from ..cli import EXIT_OK, _load, _on_frames, default_scene
     from ..runner import substeps_per_frame
     from ..simulation import Simulation
     from ..viewer.video import check_frames_dir, check_output
@@ -285,7 +282,7 @@ def _export(args) -> int:
 
         require("pxr", "usd", "USD export")  # before anything is simulated
         target = check_output(args.output or Path(stem + writer_class.suffix))
-    scene = _on_frames(args, _load(args))
+    scene = on_frames(args, load(args))
     sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=args.integrator)
     writer = writer_class(target, mesh_parts(sim.system), args.fps, overwrite=args.overwrite)
     args.kept = lambda: f"{writer.written} frames were written ({args.format})"  # for a divergence
@@ -300,7 +297,6 @@ def _export(args) -> int:
 
 
 def _compare(args) -> int:
-    from ..cli import EXIT_OK, _on_frames
     from ..runner import substeps_per_frame
     from ..simulation import Simulation
     from ..viewer.video import ViewerVideo
@@ -318,7 +314,7 @@ def _compare(args) -> int:
         video = ViewerVideo(output, size=(columns * tile[0], rows * tile[1]), fps=args.fps, total_frames=frames,
                             caption=False, quiet=args.quiet, follow_symlinks=args.follow_symlinks)
         args.kept = video.kept
-        scene = _on_frames(args, scene)
+        scene = on_frames(args, scene)
         sims = [Simulation(scene, arch=args.arch, precision=args.precision, integrator=name) for name in names]
         grid = CompareGrid(sims, args.size, frames / args.fps)
         completed = False
@@ -356,7 +352,6 @@ def run_batch(args, outputs: dict) -> int:
         outputs: attribute of ``args`` → a function of the variant giving the base path of that
             output (None: not written); several variants put their label into the name.
     """
-    from ..cli import EXIT_OK, _limits, default_scene
     from ..scene import SceneError, SceneIssue
     from ..viewer.video import check_output
     from .sweep import output_for, run_variants, variants
@@ -372,7 +367,7 @@ def run_batch(args, outputs: dict) -> int:
         if not Path(path).is_file():
             raise SceneError([SceneIssue("", f"{path}: no such scene file")])
     args.scene = scenes[0]
-    found = variants(scenes, list(args.overrides), args.sweep, precision=args.precision, limits=_limits(args))
+    found = variants(scenes, list(args.overrides), args.sweep, precision=args.precision, limits=limits_of(args))
     targets = []
     for v in found:
         paths = {}
@@ -412,7 +407,6 @@ def render_batch(args) -> int:
 
 
 def _residual(args) -> int:
-    from ..cli import EXIT_OK, _load
     from ..scene import SceneError, SceneIssue
     from ..simulation import Simulation
     from .residual import METHODS, plot, study, write_csv
@@ -425,7 +419,7 @@ def _residual(args) -> int:
             print(f"{scene.name}: {method} skipped: the scene's constraints offer only {' and '.join(offered)}")
             continue
         args.overrides = base + [f"relaxation.method={method}"]
-        scene = _load(args)
+        scene = load(args)
         sim = Simulation(scene, arch=args.arch, precision=args.precision, integrator=args.integrator)
         if not sim.solver:
             raise SceneError([SceneIssue("constraints", "the scene has no position constraints to relax (add "
@@ -450,7 +444,6 @@ def _residual(args) -> int:
 
 def view_integrators(args) -> int:
     """``view SCENE --integrators A,B,...``: compare's tiles in one window (see :mod:`.compare_view`)."""
-    from ..cli import EXIT_OK, _load, _on_frames
     from ..simulation import Simulation
     from ..viewer.window import check_display
     from .common import integrator_names
@@ -458,7 +451,7 @@ def view_integrators(args) -> int:
     from .compare_view import CompareView
 
     names = integrator_names(args.integrators)
-    scene = _on_frames(args, _load(args))
+    scene = on_frames(args, load(args))
     check_display()  # before compiling anything
     CompareView.toolkit()
     sims = [Simulation(scene, arch=args.arch, precision=args.precision, integrator=name) for name in names]

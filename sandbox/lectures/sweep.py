@@ -3,7 +3,7 @@
 Each *variant* is one scene file with its ``--set`` overrides plus one value of every sweep
 (several sweeps multiply). A run is the command itself on that variant: the parsed
 arguments, with the variant's scene and overrides and outputs in a temporary folder, go to
-:func:`sandbox.cli._run` in a worker, and the files it wrote come back as bytes, so a run on
+:func:`sandbox.commandline.run` in a worker, and the files it wrote come back as bytes, so a run on
 another machine (a Ray cluster) leaves its outputs on the machine that asked. Runs go to
 
 - this process, one after another (``--jobs 1``, or a single run);
@@ -161,7 +161,7 @@ def run_one(args, scene_text: bytes, scene_name: str, overrides: tuple[str, ...]
 
     import taichi  # noqa: F401  imported with the real stdout: under a redirect it logs a line about it
 
-    from .. import cli
+    from ..commandline import run as run_command
 
     with tempfile.TemporaryDirectory(prefix="cloth-sandbox-run-") as tmp:
         folder = Path(tmp)
@@ -175,7 +175,7 @@ def run_one(args, scene_text: bytes, scene_name: str, overrides: tuple[str, ...]
             setattr(run, attribute, path)
         out, err = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            code = cli._run(run)
+            code = run_command(run)
         files = {attribute: path.read_bytes() for attribute, path in local.items() if path.is_file()}
         text = []
         for stream in (out, err):
