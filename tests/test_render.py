@@ -222,6 +222,52 @@ def test_kernel_conversion_equals_image_from_buffer():
     assert np.array_equal(image_into(odd, np.empty_like(expected)), expected)
 
 
+def test_export_conversion_equals_image_from_buffer_on_ggui_values():
+    # the export's numpy path relies on GGUI's values being 8-bit steps k / 255 (it divides its 8-bit
+    # pixels): a real read-back, then every step 0..255 in each channel at an odd size
+    from sandbox.viewer.video import frame_into, image_from_buffer
+
+    buffer = _frame_buffer()
+    w, h = buffer.shape[:2]
+    frame = np.full((h, w, 4), 7, np.uint8)
+    image = frame_into(buffer, np.empty((w, h, 4), np.uint8), frame)[..., :3]
+    assert np.array_equal(image, image_from_buffer(buffer)) and image.std() > 10
+    rng = np.random.default_rng(2)
+    pixels = rng.integers(0, 256, (37, 23, 4))
+    pixels.reshape(-1, 4)[:256] = np.arange(256)[:, None]  # every step, in every channel
+    values = (pixels / 255.0).astype(np.float32)  # what GGUI does: float(pixel) / 255
+    out = frame_into(values, np.empty((37, 23, 4), np.uint8), np.empty((23, 37, 4), np.uint8))
+    assert np.array_equal(out[..., :3], image_from_buffer(values))
+    assert np.array_equal(out[..., 3], pixels[:, :, 3].T[::-1])  # the fourth byte is GGUI's alpha
+
+
+def test_caption_is_pillows_drawing_of_the_text_on_the_darkened_box():
+    from PIL import Image, ImageDraw
+
+    from sandbox.viewer.caption import BOX, TEXT, Caption
+
+    rng = np.random.default_rng(3)
+    lines = ["cape   symplectic_euler   dt = 0.00166667 s", "t =   1.23 s"]
+    for size in ((1280, 720), (160, 120), (64, 48)):
+        frame = rng.integers(0, 256, (size[1], size[0], 4)).astype(np.uint8)
+        caption, before = Caption(size), frame.copy()
+        caption.draw(frame[..., :3], lines)  # a view, as the export draws it
+        # the reference: the box through a Pillow image, Pillow's own text (the unaccelerated way)
+        expected = before[..., :3].copy()
+        line, pad = round(1.25 * caption.font.size), caption.pad
+        w = min(size[0], 2 * pad + max(round(caption.font.getlength(text)) for text in lines))
+        h = min(size[1], 2 * pad + line * len(lines))
+        x0, y0 = min(pad, size[0] - w), size[1] - h - min(pad, size[1] - h)
+        region = expected[y0:y0 + h, x0:x0 + w]
+        box = Image.fromarray((0.25 * region + 0.75 * np.array(BOX)).astype(np.uint8))
+        for k, text in enumerate(lines):
+            ImageDraw.Draw(box).text((pad, pad + k * line), text, font=caption.font, fill=TEXT)
+        region[...] = np.asarray(box)
+        assert np.array_equal(frame[..., :3], expected), size
+        assert np.array_equal(frame[..., 3], before[..., 3])  # nothing outside the view is touched
+        assert (frame[..., :3] != before[..., :3]).any(axis=2).mean() > 0.05  # a box was drawn
+
+
 def test_mesh_update_is_one_kernel_that_matches_the_state():
     # positions, grid normals, triangle corners, posed obstacles and pins, against numpy
     import sandbox
@@ -326,10 +372,10 @@ def test_stale_partials_of_dead_processes_are_removed(scene, tmp_path):
 
 
 def test_partial_names_are_never_shared(tmp_path):
-    from sandbox.viewer.video import ViewerVideo
+    from sandbox.viewer.encode import partial_path
 
     target = tmp_path / "out.mp4"
-    first, second = (ViewerVideo._partial_path(target, "mp4") for _ in range(2))
+    first, second = (partial_path(target, "mp4") for _ in range(2))
     assert first != second and first.exists() and second.exists()
     assert first.name == f".out.mp4.{os.getpid()}.partial.mp4"
 

@@ -1,65 +1,35 @@
 """Headless rendering to an H.264 MP4 (or PNG frames) and the null backend.
 
-Where output may go is checked when the backend is made, before anything is
-simulated: a regular file (replaced) or a new name in an existing folder. A
-device, a FIFO, a socket, a folder or a symbolic link (unless
-``follow_symlinks``) is refused with :class:`OutputError`, so ``-o /dev/null``
-never turns the device into a file. A frames folder must be empty unless
-``overwrite``, which removes its old ``frame_*.png`` first.
-
-The video is encoded into a temporary file beside the output,
-``.NAME.PID.partial.mp4`` (created exclusively, so two renders to one path
-never share one), and renamed onto the output when the last frame is in: an
-interrupt or a crash never leaves a broken file at the output path, and of two
-renders to one path the later one replaces the file whole. Partial files of
-processes that are gone (a SIGKILL) are removed by the next render into that
-folder. PNG frames likewise go to a hidden name first, so a full disk never
-leaves a truncated or empty PNG.
-
-Rendering never waits for the encoder: a Taichi kernel turns GGUI's float
-read-back into 8-bit RGB in one pass, and a writer thread hands the frame to
-ffmpeg (libx264, preset ``veryfast``; ffmpeg comes with imageio-ffmpeg, no
-system ffmpeg is needed) or to a PNG file, through a small pool of buffers.
-An error in the writer is raised in the render loop as :class:`OutputError`.
+Each frame: the simulation's state goes into the draw fields (one kernel), GGUI
+renders off-screen and reads the picture back as floats, one Taichi kernel turns
+that into 8-bit RGB in a buffer of the writer's pool, the caption is drawn into
+it, and the writer thread hands it to ffmpeg or a PNG file
+(:mod:`sandbox.viewer.encode`: output checks, the writer thread, the encoder and
+the progress bar). The output is checked when the backend is made, before
+anything is simulated. The video is encoded into a hidden partial file beside
+the output and renamed onto it when the last frame is in: an interrupt or a
+crash never leaves a broken file at the output path. PNG frames likewise go to
+a hidden name first. An error in the writer is raised in the render loop as
+:class:`OutputError`.
 """
 
 from __future__ import annotations
 
-import errno
 import os
-import queue
-import re
-import stat
-import subprocess
 import sys
-import tempfile
-import threading
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
 from .camera import OrbitCamera
 from .caption import Caption
-from .render import BACKGROUND, DrawOptions, SceneRenderer, StageClock, image_into, scene_bounds
+from .encode import (FRAME_NAME, Encoder, FrameWriter, OutputError, Progress, check_frames_dir, check_output,
+                     disk_problem, partial_path, remove_stale_partials)
+from .render import BACKGROUND, DrawOptions, SceneRenderer, StageClock, image_into, scene_bounds  # noqa: F401
 
-__all__ = ["ViewerVideo", "ViewerNull", "OutputError", "Progress", "image_from_buffer", "image_into",
-           "check_output", "check_frames_dir", "remove_stale_partials", "H264_OPTIONS"]
-
-#: libx264 at ``veryfast`` encodes a 1280x720 frame of the cape in about half the time of
-#: ``medium``; at CRF 18 the file is smaller than ``medium`` at imageio's default CRF 15
-#: and shows no visible loss (see benchmarks/README.md)
-H264_OPTIONS = ("-c:v", "libx264", "-preset", "veryfast", "-crf", "18", "-pix_fmt", "yuv420p")
-#: frames in flight between the render loop and the writer thread
-BUFFERS = 3
-
-FRAME_NAME = re.compile(r"^frame_\d{5,}\.png$")
-#: ``.NAME.PID.partial.mp4`` (or ``.NAME.PID-K.partial.png``): a file being written by process PID
-PARTIAL_NAME = re.compile(r"^\..+\.(?P<pid>\d+)(?:-\d+)?\.partial\.(?:mp4|png)$")
-
-
-class OutputError(RuntimeError):
-    """The output cannot be written or the encoder failed."""
+# (OutputError, Progress and the output checks are imported from here by the CLI, the lectures and the tests)
+__all__ = ["ViewerVideo", "ViewerNull", "OutputError", "Progress", "image_from_buffer", "image_into", "frame_into",
+           "check_output", "check_frames_dir", "remove_stale_partials"]
 
 
 def image_from_buffer(buffer: np.ndarray) -> np.ndarray:
@@ -68,269 +38,18 @@ def image_from_buffer(buffer: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray((np.clip(rgb, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8))
 
 
-def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-                       (stat.S_ISSOCK, "a socket"), (stat.S_ISLNK, "a symbolic link")):
-        if test(mode):
-            return name
-    return "not a regular file"
+def frame_into(buffer: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """GGUI's float read-back as the ``height x width x 4`` uint8 frame ``out`` (RGB and a padding byte).
 
-
-def _resolve_link(path: Path, follow_symlinks: bool, what: str) -> Path:
-    if not path.is_symlink():
-        return path
-    if not follow_symlinks:
-        raise OutputError(f"{what} {path} is a symbolic link (to {os.readlink(path)}); it is not replaced: "
-                          f"pass --follow-symlinks to write to its target, or name another path")
-    return Path(os.path.realpath(path))
-
-
-def _check_folder(folder: Path, what: str) -> None:
-    if not folder.is_dir():
-        raise OutputError(f"cannot write {what}: the folder {folder} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"cannot write {what}: the folder {folder} is not writable")
-
-
-def check_output(path: str | Path, follow_symlinks: bool = False) -> Path:
-    """The file a video for ``path`` is written to, or :class:`OutputError` saying why there is none.
-
-    Allowed: an existing regular file (it is replaced) or a new name in an
-    existing, writable folder; with ``follow_symlinks`` a symbolic link leads
-    to its target, which must pass the same test.
+    GGUI's values are 8-bit steps k / 255 (it divides its 8-bit pixels by 255), for which
+    floor(255.99 v) is k exactly. So: one multiply into 8 bits in GGUI's own order (column-major,
+    bottom-up; into ``scratch``, ``width x height x 4``), then the transpose and flip as whole 32-bit
+    pixels. Both are vectorised numpy loops: 1.7 ms a 1280x720 frame on the 2-core VM under load,
+    against 12-20 ms for a Taichi kernel converting and transposing channel by channel.
     """
-    target = _resolve_link(Path(path), follow_symlinks, "the output")
-    try:
-        mode = target.stat().st_mode
-    except FileNotFoundError:
-        mode = None
-    except OSError as exc:
-        raise OutputError(f"cannot write {target}: {exc.strerror}") from None
-    if mode is not None and not stat.S_ISREG(mode):
-        raise OutputError(f"cannot write {target}: it is {_kind(mode)}, not a regular file, "
-                          "and is not replaced")
-    _check_folder(target.parent, str(target))
-    return target
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid <= 0 or os.name != "posix":
-        return True  # not a process id, or no signal 0 to ask with (on Windows it is CTRL_C_EVENT)
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:  # EPERM: someone else's live process
-        return True
-    return True
-
-
-def _stale(name: str) -> bool:
-    match = PARTIAL_NAME.match(name)
-    return bool(match) and int(match["pid"]) != os.getpid() and not _pid_alive(int(match["pid"]))
-
-
-def remove_stale_partials(folder: str | Path) -> int:
-    """Remove the partial files in ``folder`` whose writing process is gone; returns how many."""
-    removed = 0
-    try:
-        names = os.listdir(folder)
-    except OSError:
-        return 0
-    for name in names:
-        if _stale(name):
-            try:
-                os.unlink(os.path.join(folder, name))
-                removed += 1
-            except OSError:
-                pass
-    return removed
-
-
-def check_frames_dir(folder: str | Path, overwrite: bool = False, follow_symlinks: bool = False) -> Path:
-    """The folder PNG frames are written to, or :class:`OutputError` saying why not.
-
-    Allowed: a new folder (made when the render starts) under an existing,
-    writable one, or an empty folder; a folder with files in it only with
-    ``overwrite`` (its ``frame_*.png`` are removed when the render starts, so
-    no frame of an earlier run is mixed in; other files are left alone).
-    """
-    folder = _resolve_link(Path(folder), follow_symlinks, "the frames folder")
-    if not folder.exists():
-        ancestor = folder.parent
-        while not ancestor.exists() and ancestor != ancestor.parent:
-            ancestor = ancestor.parent
-        _check_folder(ancestor, f"the frames folder {folder}")
-        return folder
-    if not folder.is_dir():
-        raise OutputError(f"the frames folder {folder} is {_kind(folder.stat().st_mode)}, not a folder")
-    _check_folder(folder, f"frames to {folder}")
-    entries = [name for name in os.listdir(folder) if not _stale(name)]
-    if entries and not overwrite:
-        raise OutputError(f"the frames folder {folder} is not empty ({len(entries)} entries, "
-                          f"e.g. {sorted(entries)[0]}); pass --overwrite to replace its frames, "
-                          f"or name an empty or new folder")
-    return folder
-
-
-def _disk_problem(exc: BaseException | None, log: str) -> str | None:
-    """'the disk is full' (or the like) if an OSError or ffmpeg's log says so, else None."""
-    code = getattr(exc, "errno", None)
-    if code == errno.ENOSPC or "No space left on device" in log:
-        return "the disk is full (no space left on device)"
-    if code == errno.EDQUOT or "Disk quota exceeded" in log:
-        return "the disk quota is exceeded"
-    if code == errno.EFBIG or "File too large" in log:
-        return "the file grew larger than this file system (or a ulimit) allows"
-    return None
-
-
-class _FrameWriter:
-    """A writer thread fed through a pool of ``BUFFERS`` frame buffers.
-
-    The render loop takes a free buffer (:meth:`buffer`, which waits while
-    all are in flight), fills it and :meth:`submit` s it; the thread hands each
-    to ``sink(image, index)`` in order and returns the buffer to the pool. The
-    sink's first error stops the writing and is raised by the next
-    :meth:`buffer` or by :meth:`finish` as ``describe(error, index)``.
-    """
-
-    def __init__(self, shape, sink, describe):
-        self._sink, self._describe = sink, describe
-        self._free: queue.SimpleQueue = queue.SimpleQueue()
-        self._full: queue.SimpleQueue = queue.SimpleQueue()
-        for _ in range(BUFFERS):
-            self._free.put(np.empty(shape, np.uint8))
-        self.written = 0
-        self.error: BaseException | None = None
-        self._abort = False
-        self._thread = threading.Thread(target=self._run, name="cloth-sandbox frame writer", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while (image := self._full.get()) is not None:
-            if self.error is None and not self._abort:
-                try:
-                    self._sink(image, self.written)
-                    self.written += 1
-                except BaseException as exc:  # raised in the render loop
-                    self.error = exc
-            self._free.put(image)
-
-    def _raise(self) -> None:
-        if self.error is not None:
-            self._abort = True  # first: the thread writes nothing more
-            error, self.error = self.error, None
-            raise self._describe(error, self.written)
-
-    def buffer(self) -> np.ndarray:
-        image = self._free.get()
-        self._raise()
-        return image
-
-    def submit(self, image: np.ndarray) -> None:
-        self._full.put(image)
-
-    def finish(self) -> None:
-        """Write what is queued, stop the thread; raise the sink's error, if any."""
-        self._full.put(None)
-        self._thread.join()
-        self._raise()
-
-    def abort(self, timeout: float = 10.0) -> None:
-        """Drop what is queued (the frame being written is finished) and stop the thread."""
-        self._abort = True
-        self._full.put(None)
-        self._thread.join(timeout)
-
-
-class _Encoder:
-    """ffmpeg reading raw RGB frames on its stdin and writing an H.264 MP4 to ``path``."""
-
-    def __init__(self, path: Path, size: tuple[int, int], fps: float):
-        import imageio_ffmpeg
-
-        w, h = size
-        rate = Fraction(fps).limit_denominator(1001)
-        self.command = [imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-nostats", "-loglevel", "error",
-                        "-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", str(rate),
-                        "-i", "pipe:0", "-an", *H264_OPTIONS, "-movflags", "+faststart", "-f", "mp4", "-y", str(path)]
-        self.log = tempfile.TemporaryFile()
-        # its own process group: a Ctrl-C in the terminal reaches the render, which stops ffmpeg itself
-        group = {"process_group": 0} if os.name == "posix" else {}
-        self.proc = subprocess.Popen(self.command, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-                                     stderr=self.log, **group)
-
-    def write(self, image: np.ndarray, index: int) -> None:
-        self.proc.stdin.write(image)  # a C-contiguous uint8 array; the GIL is released while it waits
-
-    def log_text(self) -> str:
-        self.log.seek(0)
-        return self.log.read().decode(errors="replace")
-
-    def finish(self, timeout: float | None = None) -> int:
-        """Close the input and wait for ffmpeg to write the file (kill it after ``timeout`` s); its status."""
-        try:
-            self.proc.stdin.close()
-        except OSError:  # the pipe is broken: ffmpeg has gone
-            pass
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.kill()
-            return self.proc.returncode
-
-    def kill(self) -> None:
-        """Stop ffmpeg if it still runs and let go of its pipe and log."""
-        if self.proc.poll() is None:
-            self.proc.kill()
-        try:
-            self.proc.stdin.close()
-        except OSError:
-            pass
-        self.proc.wait()
-        self.log.close()
-
-
-class Progress:
-    """The video's progress bar on stderr (rich: frames, speed, time left); silent when not a terminal.
-
-    (rich comes with Taichi; it redraws one line and degrades to nothing on a pipe, which a hand-written
-    bar did less well.)
-    """
-
-    def __init__(self, total: int, enabled: bool | None = None, stream=None):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress as Bar, TextColumn, TimeRemainingColumn
-
-        stream = stream or sys.stderr
-        self.enabled = stream.isatty() if enabled is None else enabled
-        self.total = max(total, 1)
-        self._bar = Bar(BarColumn(), MofNCompleteColumn(), TextColumn("frames"),
-                        TextColumn("{task.fields[rate]}"), TimeRemainingColumn(),
-                        console=Console(file=stream, force_terminal=self.enabled or None),
-                        disable=not self.enabled, transient=False, auto_refresh=False)
-        self._task = self._bar.add_task("render", total=self.total, rate="")
-        self._started = False
-
-    def restart(self) -> None:
-        """Count speed and time left from now (after the first frame's compilation)."""
-        self._bar.reset(self._task, total=self.total, rate="")
-
-    def update(self, done: int) -> None:
-        if not self.enabled:
-            return
-        if not self._started:
-            self._bar.start()
-            self._started = True
-        speed = self._bar.tasks[0].speed
-        self._bar.update(self._task, completed=done, rate=f"{speed:5.1f} fps" if speed else "")
-        self._bar.refresh()
-
-    def finish(self) -> None:
-        if self._started:
-            self._bar.stop()
+    np.multiply(buffer, 255.99, out=scratch, casting="unsafe")
+    np.copyto(out.view(np.uint32)[..., 0], scratch.view(np.uint32)[..., 0].T[::-1])
+    return out
 
 
 _IMGUI_INI = Path("imgui.ini")
@@ -409,8 +128,8 @@ class ViewerVideo:
         #: time of each stage of a frame (update, draw, readback, convert, queue) [s]
         self.clock = StageClock()
         self._written = 0
-        self._writer: _FrameWriter | None = None
-        self._encoder: _Encoder | None = None
+        self._writer: FrameWriter | None = None
+        self._encoder: Encoder | None = None
         self._temp: Path | None = None
 
     @property
@@ -444,6 +163,7 @@ class ViewerVideo:
         self.camera = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
         self.renderer = SceneRenderer(sim)
         self.name = sim.scene.name or "scene"
+        self._scratch = np.empty((self.size[0], self.size[1], 4), np.uint8)  # GGUI's order, see frame_into
         self.render(runner)  # imgui lays a new window out one frame late: draw a frame to throw away
         self.progress.restart()  # the speed and time left are of the frames to come
 
@@ -505,7 +225,7 @@ class ViewerVideo:
     def write(self, image: np.ndarray) -> None:
         """Queue one ``height x width x 3`` uint8 frame of :attr:`size`; end with ``close(None, completed)``."""
         buffer = self._writer.buffer()  # raises the writer's error, if any
-        np.copyto(buffer, image)
+        np.copyto(buffer[..., :3], image)
         self._writer.submit(buffer)
         self.frames_rendered += 1
         self.progress.update(self.frames_rendered)
@@ -513,7 +233,8 @@ class ViewerVideo:
     # -- drawing --------------------------------------------------------------------
 
     def render(self, runner, out: np.ndarray | None = None) -> np.ndarray:
-        """The current frame as ``height x width x 3`` uint8, into ``out`` if given."""
+        """The current frame as ``height x width x 3`` uint8 (a view of a ``height x width x 4`` frame,
+        ``out`` if given, whose last byte is padding)."""
         sim, clock = runner.simulation, self.clock
         self.renderer.update()
         followed = self.renderer.followed()
@@ -527,23 +248,23 @@ class ViewerVideo:
         self.canvas.scene(self.scene)
         clock.lap("draw")
         if out is None:
-            out = np.empty((self.size[1], self.size[0], 3), np.uint8)
+            out = np.empty((self.size[1], self.size[0], 4), np.uint8)
         buffer = self.window.get_image_buffer_as_numpy()  # GGUI renders here, then reads back
         clock.lap("render + readback")
-        image_into(buffer, out)
+        image = frame_into(buffer, self._scratch, out)[..., :3]
         clock.lap("convert")
         if self.caption:  # drawn into the frame: GGUI's 13 px font is too small for a projector
             if not hasattr(self, "_caption"):
                 self._caption = Caption(self.size)
-            self._caption.draw(out, [f"{self.name}   {sim.integrator_name}   dt = {sim.dt:g} s",
-                                     f"t = {sim.time:6.2f} s"])
+            self._caption.draw(image, [f"{self.name}   {sim.integrator_name}   dt = {sim.dt:g} s",
+                                       f"t = {sim.time:6.2f} s"])
             clock.lap("caption")
-        return out
+        return image
 
     # -- output ---------------------------------------------------------------------
 
     def _open_output(self):
-        shape = (self.size[1], self.size[0], 3)
+        shape = (self.size[1], self.size[0], 4)  # RGB and a padding byte: see frame_into
         if self.frames_dir is not None:
             folder = check_frames_dir(self.frames_dir, self.overwrite, self.follow_symlinks)
             try:
@@ -555,31 +276,16 @@ class ViewerVideo:
                             (folder / name).unlink()
             except OSError as exc:
                 raise OutputError(f"cannot use the frames folder {folder}: {exc.strerror}") from None
-            self._writer = _FrameWriter(shape, self._write_png, self._png_failure)
+            self._writer = FrameWriter(shape, self._write_png, self._png_failure)
             return
         self.target = target = check_output(self.output, self.follow_symlinks)
         remove_stale_partials(target.parent)
-        self._temp = self._partial_path(target, "mp4")
+        self._temp = partial_path(target, "mp4")
         try:
-            encoder = self._encoder = _Encoder(self._temp, self.size, self.fps)
+            encoder = self._encoder = Encoder(self._temp, self.size, self.fps, pix_fmt="rgb0")
         except OSError as exc:
             raise OutputError(f"cannot start the video encoder: {exc.strerror or exc}") from None
-        self._writer = _FrameWriter(shape, encoder.write, lambda exc, k: self._encoder_failure(exc, encoder))
-
-    @staticmethod
-    def _partial_path(target: Path, extension: str) -> Path:
-        """A new hidden file beside ``target``, created exclusively (never one another render uses)."""
-        stem = f".{target.name}.{os.getpid()}"
-        for k in range(1000):
-            path = target.with_name(f"{stem}{'' if k == 0 else f'-{k}'}.partial.{extension}")
-            try:
-                os.close(os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644))
-                return path
-            except FileExistsError:
-                continue
-            except OSError as exc:
-                raise OutputError(f"cannot write in {target.parent}: {exc.strerror}") from None
-        raise OutputError(f"cannot write in {target.parent}: too many partial files of this process")
+        self._writer = FrameWriter(shape, encoder.write, lambda exc, k: self._encoder_failure(exc, encoder))
 
     def _replace_output(self) -> OutputError | None:
         try:  # what the output is may have changed during the render
@@ -591,11 +297,11 @@ class ViewerVideo:
             return OutputError(f"cannot write {self.output}: {exc.strerror}")
         return None
 
-    def _encoder_failure(self, exc: BaseException | None, encoder: _Encoder) -> OutputError:
+    def _encoder_failure(self, exc: BaseException | None, encoder: Encoder) -> OutputError:
         """What went wrong, from the write error ``exc`` (None: ffmpeg failed at the end) and ffmpeg's log."""
         status = encoder.finish(timeout=30.0)
         log = encoder.log_text()
-        problem = _disk_problem(exc, log)
+        problem = disk_problem(exc, log)
         if problem is None:
             try:
                 if os.statvfs(self.target.parent).f_bavail == 0:
@@ -613,7 +319,7 @@ class ViewerVideo:
 
         final = self.frames_dir / f"frame_{index:05d}.png"
         temp = self.frames_dir / f".{final.name}.{os.getpid()}.partial.png"
-        data = memoryview(iio.imwrite("<bytes>", image, extension=".png"))
+        data = memoryview(iio.imwrite("<bytes>", np.ascontiguousarray(image[..., :3]), extension=".png"))
         # plain writes: a file object would retry its flush when collected, and warn about a full disk again
         fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         try:
@@ -629,7 +335,7 @@ class ViewerVideo:
 
     def _png_failure(self, exc: BaseException, index: int) -> OutputError:
         name = self.frames_dir / f"frame_{index:05d}.png"
-        problem = _disk_problem(exc, "") or getattr(exc, "strerror", None) or str(exc)
+        problem = disk_problem(exc, "") or getattr(exc, "strerror", None) or str(exc)
         kept = (f"the {index} frame{'s' if index != 1 else ''} before it {'are' if index != 1 else 'is'} kept"
                 if index else "no frames were written")
         return OutputError(f"cannot write {name}: {problem}; {kept}")
