@@ -302,7 +302,9 @@ class BDF2(NewtonCG):
         x, v = s.x[p], s.v[p]
         v_new = v + self.dv[p]
         if self._coef[_MODE] > 0:
-            s.x[p] = (4.0 * x - self.x_prev[p]) / 3.0 + self._coef[_G] * v_new   # x+ = (4x - x-)/3 + g v+
+            # x+ = (4x - x-)/3 + g v+, written as x + (x - x-)/3 + g v+ so that a pinned particle
+            # (x = x-, v+ = 0) stays where it is to the last bit
+            s.x[p] = x + (x - self.x_prev[p]) / 3.0 + self._coef[_G] * v_new
         else:
             s.x[p] = x + 0.5 * dt * (v + v_new)                                  # x += dt/2 (v + v+)
         s.v[p] = v_new
