@@ -33,4 +33,4 @@ obstacles:
 constraints:
   - {type: self_collision, thickness: 0.04, friction: 0.3}
 relaxation: {iterations: 4, method: jacobi}
-camera: {position: [1.2, 1.0, 1.6], target: [0.0, 0.15, 0.0]}
+camera: {position: [0.0, 1.3, 0.86], target: [0.0, 0.58, 0.05], follow: true}   # from above and in front, down with the cloth onto its heap

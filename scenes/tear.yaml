@@ -31,3 +31,4 @@ bodies:
          motion: {type: keyframes, keys: [{time: 0.0}, {time: 2.0, offset: [-0.6, 0.0, 0.0]}]}}
       - {at: [10, 11, 12, 13, 14, 15, 16, 17, 18, 19],
          motion: {type: keyframes, keys: [{time: 0.0}, {time: 2.0, offset: [0.6, 0.0, 0.0]}]}}
+camera: {position: [0.0, 1.25, 2.5], target: [0.0, 1.2, 0.0]}   # face on: both pieces, 2.2 m apart at the end, stay in view

@@ -4,7 +4,10 @@ The cloth is found by its colour (the checker's red, blue or green hue: grey obs
 the ground and its grid never match); a particle scene has no ground, so its subject is
 everything that is not background. In each frame, one a second over the first seconds of
 the default render, the subject must cover at least a quarter of the frame's height with
-its centre in the middle third of the frame.
+its centre in the middle third of the frame. A scene with a trail (the particle's recent path) is
+rendered at the video's own 30 fps, since the trail keeps a point a frame: in every frame the
+whole oscillator (anchor, spring, particle, trail) is framed as above, and from 1 s on (the path
+swept) the trail and the particle alone, found by their warm hue, cover a quarter of the height.
 """
 
 from pathlib import Path
@@ -18,8 +21,8 @@ from sandbox.cli import main
 from sandbox.viewer.render import BACKGROUND
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
-FRAMED = ["cape", "cloth_on_ground", "cloth_on_sphere", "curtain", "euler_explodes", "flag_in_wind",
-          "hanging_cloth", "rope", "single_spring", "stiff_cloth"]
+FRAMED = ["cape", "cloth_heap", "cloth_on_ground", "cloth_on_sphere", "curtain", "euler_explodes", "euler_spiral",
+          "flag_in_wind", "hanging_cloth", "linear_oscillator", "rope", "single_spring", "stiff_cloth", "tear"]
 W, H = 256, 144
 
 
@@ -34,21 +37,38 @@ def subject(image: np.ndarray, cloth: bool) -> np.ndarray:
     return red | blue | green
 
 
+def warm(image: np.ndarray) -> np.ndarray:
+    """The trail (orange, fading) and the particles (yellow); not the grey springs or magenta pins."""
+    f = image.astype(np.float32) / 255
+    r, g, b = f[..., 0], f[..., 1], f[..., 2]
+    return (r > b + 0.15) & (g > b)
+
+
+def cover_and_centre(mask: np.ndarray) -> tuple[float, tuple[float, float]]:
+    ys, xs = np.nonzero(mask)
+    return (ys.max() - ys.min() + 1) / H, ((xs.max() + xs.min()) / 2 / W, (ys.max() + ys.min()) / 2 / H)
+
+
 @pytest.mark.parametrize("name", FRAMED)
 def test_the_camera_frames_the_moving_subject(name, tmp_path):
     scene = SCENES / f"{name}.yaml"
-    cloth = any(body.type == "cloth" for body in sandbox.load_scene(scene).bodies)
-    main(["render", str(scene), "--frames", str(tmp_path), "--size", f"{W}x{H}", "--fps", "1",
+    loaded = sandbox.load_scene(scene)
+    cloth = any(body.type == "cloth" for body in loaded.bodies)
+    fps = 30 if loaded.trail is not None else 1
+    main(["render", str(scene), "--frames", str(tmp_path), "--size", f"{W}x{H}", "--fps", str(fps),
           "--duration", "3", "--quiet", "--no-caption"])   # euler_explodes stops where it diverges
     frames = sorted(tmp_path.glob("*.png"))
     assert frames
-    for path in frames:
-        ys, xs = np.nonzero(subject(iio.imread(path), cloth))
-        assert len(ys), f"{path.name}: the subject is not in view"
-        cover = (ys.max() - ys.min() + 1) / H
-        centre = ((xs.max() + xs.min()) / 2 / W, (ys.max() + ys.min()) / 2 / H)
+    for k, path in enumerate(frames):
+        image = iio.imread(path)
+        mask = subject(image, cloth)
+        assert mask.any(), f"{path.name}: the subject is not in view"
+        cover, centre = cover_and_centre(mask)
         assert cover >= 0.25, f"{path.name}: the subject covers {cover:.0%} of the height"
         assert max(abs(centre[0] - 0.5), abs(centre[1] - 0.5)) <= 1 / 6, f"{path.name}: off centre at {centre}"
+        if loaded.trail is not None and k >= fps:
+            cover, _ = cover_and_centre(warm(image))
+            assert cover >= 0.25, f"{path.name}: the trail and particle cover {cover:.0%} of the height"
 
 
 def test_the_caption_is_legible_on_a_projector(tmp_path):

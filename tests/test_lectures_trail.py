@@ -55,7 +55,7 @@ def test_a_particle_that_does_not_exist_is_named():
 
 def test_the_video_shows_the_trail(tmp_path):
     frames = {}
-    for name, extra in (("plain", []), ("trail", ["--trail", "1"])):
+    for name, extra in (("plain", ["--set", "trail="]), ("trail", ["--trail", "1"])):   # the scene has one
         out = tmp_path / f"{name}.mp4"
         assert main(["render", str(SPIRAL), "-o", str(out), "--duration", "1", "--fps", "10",
                      "--size", "160x120", "--quiet", "--no-caption", *extra]) == 0

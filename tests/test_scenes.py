@@ -59,7 +59,7 @@ def test_euler_spiral_follows_explicit_euler_and_spirals_out():
     sim = sandbox.Simulation(SCENES / "euler_spiral.yaml", precision="f64")
     sim.step(200)
     # the same ODE stepped by explicit Euler in numpy: x += dt v, v += dt f(x) / m
-    x, v = np.array([1.0, 0.0, 0.0]), np.array([0.0, math.sqrt(20.0 * 0.5 * 1.0), 0.0])
+    x, v = np.array([0.0, 1.0, 0.0]), np.array([-math.sqrt(20.0 * 0.5 * 1.0), 0.0, 0.0])   # above the anchor
     for _ in range(200):
         r = np.linalg.norm(x)
         x, v = x + 0.01 * v, v - 0.01 * 20.0 * (r - 0.5) * x / r

@@ -38,7 +38,7 @@ FILL_LIGHT = ((1.5, 0.3, 0.2), (0.28, 0.30, 0.34))
 AMBIENT = (0.22, 0.22, 0.24)
 #: drawn radii [px of a 720 px high frame, scaled with the frame] (constant on screen, so a lone
 #: particle is visible at any distance, and a thumbnail looks like the full-size video)
-PARTICLE_PX, LOOSE_PARTICLE_PX, PIN_PX, MARKER_PX = 2.5, 5.0, 4.0, 7.0
+PARTICLE_PX, LOOSE_PARTICLE_PX, PIN_PX, MARKER_PX = 2.5, 8.0, 4.0, 7.0
 REFERENCE_HEIGHT_PX = 720
 
 
