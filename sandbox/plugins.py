@@ -60,8 +60,11 @@ def _first_line(cls) -> str:
 class Registry:
     """Maps plugin ids to classes; see the module docstring for what it resolves."""
 
-    def __init__(self, kind: str, base: type | None, builtins: dict[str, str], group: str):
+    def __init__(self, kind: str, base: type | None, builtins: dict[str, str], group: str,
+                 moved: dict[str, str] | None = None):
         self.kind, self.base, self.group = kind, base, group
+        #: names that are no longer plugins of this kind -> what to write instead (said when one is asked for)
+        self.moved = dict(moved or {})
         self._lazy: dict[str, tuple[str, str]] = {n: (t, "built-in") for n, t in builtins.items()}
         self._classes: dict[str, type] = {}
         self._origins: dict[str, str] = {}
@@ -200,6 +203,8 @@ class Registry:
         if ":" in spec:
             return self._import(spec, "import path")
         known = self.names()
+        if spec in self.moved:
+            raise PluginError(f"'{spec}' is not a {self.kind} any more: {self.moved[spec]}. Available: {', '.join(known)}")
         close = difflib.get_close_matches(spec, known, n=1)
         hint = f"; did you mean '{close[0]}'?" if close else "."
         raise PluginError(f"unknown {self.kind} '{spec}'{hint} Available: {', '.join(known)}")

@@ -27,7 +27,10 @@ CONSTRAINTS = Registry("constraint", Constraint, {
     "distance": "constraints.distance:Distance",
     "self_collision": "constraints.self_collision:SelfCollision",
     "xpbd": "constraints.xpbd:XPBD",
-}, group="cloth_sandbox.constraints")
+}, group="cloth_sandbox.constraints", moved={
+    "collision": "obstacles collide by themselves (remove this entry and list them under the scene's "
+                 "obstacles: key; cloth against itself is 'self_collision')",
+})
 
 register_integrator = INTEGRATORS.register
 register_constraint = CONSTRAINTS.register

@@ -99,7 +99,9 @@ CASES = [
     ("distance-unknown-body", CLOTH + "constraints:\n  - {type: distance, body: cape}\n", 7,
      "constraints[0].body: no body named 'cape'"),
     ("collision-listed-by-hand", CLOTH + "constraints:\n  - type: collision\n", 7,
-     "constraints[0].type: unknown constraint 'collision'; did you mean 'self_collision'? Available: distance"),
+     "constraints[0].type: 'collision' is not a constraint any more: obstacles collide by themselves (remove this "
+     "entry and list them under the scene's obstacles: key; cloth against itself is 'self_collision'). Available: "
+     "distance"),
     ("relaxation-unknown-key", CLOTH + "relaxation: {iteratons: 20}\n", 6,
      "relaxation.iteratons: unknown key 'iteratons'; did you mean 'iterations'?"),
     ("obstacle-unknown-key", CLOTH + "obstacles:\n  - {type: sphere, radius: 0.2, centre: [0, 0, 0]}\n", 7,
