@@ -67,6 +67,18 @@ class DistanceParams(PairSelection):
         None, description="inequality |xi - xj| <= (1 + max_stretch) l0 instead of |xi - xj| = l0")
 
 
+def _pair_problems(pairs, n: int) -> list[tuple[tuple, str]]:
+    """``(key path, message)`` for listed pairs out of range of ``n`` particles or with equal ends."""
+    issues = []
+    for k, pair in enumerate(pairs):
+        for end, index in enumerate(pair):
+            if index >= n:
+                issues.append((("pairs", k, end), f"particle index {index} out of range (the scene has {n})"))
+        if pair[0] == pair[1]:
+            issues.append((("pairs", k), "a distance pair needs two distinct particles"))
+    return issues
+
+
 def colour_pairs(pairs: np.ndarray, n: int) -> np.ndarray:
     """Greedy colouring: pairs of one colour share no particle. Returns a colour per pair."""
     used = [0] * n  # bit c set: particle already touched by colour c
@@ -97,13 +109,7 @@ class Distance(Constraint):
     @classmethod
     def check_scene(cls, params: DistanceParams, bodies: list) -> list[tuple[tuple, str]]:
         counts = [b.count if hasattr(b, "count") else len(b.particles) for b in bodies]
-        n, issues = sum(counts), []
-        for k, pair in enumerate(params.pairs or []):
-            for end, index in enumerate(pair):
-                if index >= n:
-                    issues.append((("pairs", k, end), f"particle index {index} out of range (the scene has {n})"))
-            if pair[0] == pair[1]:
-                issues.append((("pairs", k), "a distance pair needs two distinct particles"))
+        issues = _pair_problems(params.pairs or [], sum(counts))
         body = params.body
         names = [b.name for b in bodies if b.name]
         if isinstance(body, int) and body >= len(bodies):
@@ -118,11 +124,10 @@ class Distance(Constraint):
         """The constrained pairs (global indices), their rest lengths and spring families (-1: a listed pair)."""
         n = len(arrays.positions)
         if self.pairs is not None:
+            problems = _pair_problems(self.pairs, n)   # (a scene's were reported on load, with their lines)
+            if problems:
+                raise ValueError("; ".join(f"pairs[{where[1]}]: {message}" for where, message in problems))
             pairs = np.array(self.pairs, dtype=np.int64).reshape(-1, 2)
-            if len(pairs) and pairs.max() >= n:
-                raise ValueError(f"pair index {int(pairs.max())} out of range (the scene has {n} particles)")
-            if np.any(pairs[:, 0] == pairs[:, 1]):
-                raise ValueError("a distance pair needs two distinct particles")
             rest = np.linalg.norm(arrays.positions[pairs[:, 1]] - arrays.positions[pairs[:, 0]], axis=1)
             return pairs, rest, np.full(len(pairs), -1)
         keep = np.ones(len(arrays.springs), dtype=bool)

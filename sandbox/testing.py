@@ -4,6 +4,9 @@ Every function builds a small scene with a known analytic solution, runs a
 registered integrator on it and returns the measured number, so a plugin's
 own tests read like ``assert measure_order("ralston") == pytest.approx(2, abs=0.2)``.
 All checks run in f64 unless told otherwise.
+
+(Over 400 lines: the plugin kit, every check a plugin's own test suite and ``cloth-sandbox check``
+import, beside the small scenes the checks share; one public function a check.)
 """
 
 from __future__ import annotations

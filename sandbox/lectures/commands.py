@@ -1,9 +1,11 @@
 """The lecture commands of ``cloth-sandbox``: ``stability``, ``energy``, ``compare``, ``residual``,
 ``export``, and
 the batch runs (several scenes, ``--sweep``, ``--jobs``, ``--ray``) of those and of ``render``.
+(Over 400 lines: each command's arguments and its runner, side by side; the work is in the
+modules beside this one.)
 
 :func:`add_commands` adds them to the main parser; each returns an exit code of
-:mod:`sandbox.cli` and raises what :func:`sandbox.commandline.run` turns into the documented codes.
+:mod:`sandbox.commandline` and raises what :func:`sandbox.commandline.run` turns into the documented codes.
 """
 
 import argparse

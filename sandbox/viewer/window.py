@@ -1,4 +1,9 @@
-"""The interactive window: camera, control panel, grabbing and pinning with the mouse."""
+"""The interactive window: camera, control panel, grabbing and pinning with the mouse.
+
+(Over 400 lines: one GGUI window's frame, in one class, reads input, draws the panel and the scene
+and answers the tests' state file from the same per-frame state; the drawing itself is
+:mod:`sandbox.viewer.render`, the camera :mod:`sandbox.viewer.camera`.)
+"""
 
 from __future__ import annotations
 
