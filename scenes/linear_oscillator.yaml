@@ -24,4 +24,4 @@ bodies:
     springs:
       - {i: 0, j: 1, ks: 100.0, kd: 0.0, rest_length: 100.0}
 trail: {particles: [1], frames: 120}
-camera: {position: [0.0, 0.22, 0.87], target: [0.0, 0.22, 0.0]}   # 0.72 m of height: the 0.2 m swing in the lower third, the spring above
+camera: {position: [0.0, 0.0, 0.87], target: [0.0, 0.0, 0.0]}   # 0.72 m of height: the 0.2 m swing in the middle, the spring above

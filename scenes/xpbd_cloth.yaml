@@ -46,7 +46,7 @@ bodies:
       shear: {ks: 0.5, kd: 0.005}
       bending: {ks: 0.05, kd: 0.001}
     pins: [top_left, top_right]
-camera: {position: [0.0, 1.85, 1.2], target: [0.0, 1.15, 0.15]}   # 21 deg above the held edges: never edge-on, level or swung back
+camera: {position: [0.0, 1.95, 1.4], target: [0.0, 1.13, 0.15]}   # 22 deg above the held edges: never edge-on, level or swung back
 constraints:
   - {type: xpbd, body: soft, compliance: {structural: 5.0e-2, shear: 1.0e-1, bending: 1.0}}
   - {type: xpbd, body: stiff, compliance: {structural: 1.0e-6, shear: 1.0e-5, bending: 1.0e-2}}

@@ -5,9 +5,10 @@ the ground and its grid never match); a particle scene has no ground, so its sub
 everything that is not background. In each frame, one a second over the first seconds of
 the default render, the subject must cover at least a quarter of the frame's height with
 its centre in the middle third of the frame. A scene with a trail (the particle's recent path) is
-rendered at the video's own 30 fps, since the trail keeps a point a frame: in every frame the
-whole oscillator (anchor, spring, particle, trail) is framed as above, and from 1 s on (the path
-swept) the trail and the particle alone, found by their warm hue, cover a quarter of the height.
+rendered at the video's own 30 fps, since the trail keeps a point a frame. Its moving subject is
+the trail and the particles, found by their warm hue: centred in every frame, and covering a
+quarter of the height from 1 s on, once the path is swept (before, the path is a point, so the
+whole oscillator with its spring, everything but background, must cover the quarter).
 """
 
 from pathlib import Path
@@ -65,10 +66,11 @@ def test_the_camera_frames_the_moving_subject(name, tmp_path):
         assert mask.any(), f"{path.name}: the subject is not in view"
         cover, centre = cover_and_centre(mask)
         assert cover >= 0.25, f"{path.name}: the subject covers {cover:.0%} of the height"
+        if loaded.trail is not None:   # the moving subject: the path and the particle
+            assert warm(image).any(), f"{path.name}: no particle or trail in view"
+            moving, centre = cover_and_centre(warm(image))
+            assert k < fps or moving >= 0.25, f"{path.name}: the trail and particle cover {moving:.0%} of the height"
         assert max(abs(centre[0] - 0.5), abs(centre[1] - 0.5)) <= 1 / 6, f"{path.name}: off centre at {centre}"
-        if loaded.trail is not None and k >= fps:
-            cover, _ = cover_and_centre(warm(image))
-            assert cover >= 0.25, f"{path.name}: the trail and particle cover {cover:.0%} of the height"
 
 
 def test_the_caption_is_legible_on_a_projector(tmp_path):
