@@ -379,8 +379,9 @@ class SceneRenderer:
 @ti.kernel
 def _rgb8(src: ti.types.ndarray(dtype=ti.f32, ndim=3), dst: ti.types.ndarray(dtype=ti.u8, ndim=3)):
     # dst[h - 1 - j, col] = 255 clamp(src[col, j]) + 1/2, rounded down; GGUI's image is column-major and
-    # bottom-up. Read in order, each thread fills whole columns of dst: beside a busy ffmpeg (the export)
-    # 10 ms a 1280x720 frame against 15 for 16 x 16 tiles; alone, 4-7 against 3 (numpy: 11-16)
+    # bottom-up. Read in order, each thread fills whole columns of dst: beside a busy ffmpeg 10 ms a
+    # 1280x720 frame against 15 for 16 x 16 tiles; alone, 4-7 against 3 (numpy: 11-16). Any float input;
+    # the export takes GGUI's 8-bit steps faster, with sandbox.viewer.video.frame_into
     h, w = dst.shape[0], dst.shape[1]
     for col, j in ti.ndrange(w, h):
         for c in ti.static(range(3)):
