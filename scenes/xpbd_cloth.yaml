@@ -20,7 +20,7 @@
 name: soft and stiff xpbd cloth
 dt: 0.002
 integrator: symplectic_euler
-drag: 0.001                 # [N s/m] per particle
+drag: 0.004                 # [N s/m] per particle: air damps the swing (5 /s for these light particles)
 bodies:
   - type: cloth
     name: soft

@@ -23,7 +23,8 @@ from sandbox.viewer.render import BACKGROUND
 
 SCENES = Path(__file__).resolve().parent.parent / "scenes"
 FRAMED = ["cape", "cloth_heap", "cloth_on_ground", "cloth_on_sphere", "curtain", "euler_explodes", "euler_spiral",
-          "flag_in_wind", "hanging_cloth", "linear_oscillator", "rope", "single_spring", "stiff_cloth", "tear"]
+          "flag_in_wind", "hanging_cloth", "linear_oscillator", "rope", "single_spring", "stiff_cloth", "tear",
+          "xpbd_cloth"]
 W, H = 256, 144
 
 
