@@ -176,9 +176,10 @@ class XPBD(Distance):
 
     @ti.func
     def relax(self, dt):
-        """One Gauss–Seidel pass in colour order."""
+        """One Gauss–Seidel pass in colour order (``dt``: the integrator's position step)."""
         if ti.static(self.count > 0):
             inv_dt2 = 1.0 / (dt * dt)
+            self.inv_dt2[None] = inv_dt2
             for colour in ti.static(range(len(self.bounds) - 1)):
                 ti.loop_config(serialize=self.system.serial)
                 for k in range(ti.static(self.bounds[colour]), ti.static(self.bounds[colour + 1])):

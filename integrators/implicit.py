@@ -95,6 +95,11 @@ class NewtonCG(Integrator):
         """Stages after the update (bookkeeping)."""
         return []
 
+    @ti.func
+    def position_step(self, dt):
+        # dx = g dv: dt for backward Euler, 2 dt / 3 for BDF2 (dt / 2 on its trapezoidal start)
+        return self._coef[_G]
+
     def stats(self) -> dict:
         """The last step's solve: ``cg_iterations`` and ``cg_residual`` (the relative residual reached)."""
         rz0 = float(self._cg[_RZ0])

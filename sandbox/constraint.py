@@ -10,7 +10,9 @@ One step of a :class:`~sandbox.Simulation` is the recipe
    constraints by iterated relaxation (every constraint, in scene order,
    obstacle collision last, ``iterations`` times or until the residual is below
    the tolerance), then friction;
-4. **fix velocities**: ``v += (x - x_free) / dt``.
+4. **fix velocities**: ``v += (x - x_free) / h``, with the integrator's position step ``h``
+   (:meth:`~sandbox.Integrator.position_step`: ``dt`` for most methods, ``2 dt / 3`` for BDF2),
+   which the passes and the finish receive as their ``dt``.
 
 Step 4 is PBD's ``v = (x_new - x_start) / dt`` for symplectic Euler (whose
 free step is exactly ``x_free = x_start + dt v``) and keeps the higher-order
@@ -59,7 +61,10 @@ class Constraint:
        - ``relax(dt)``: ONE relaxation pass moving ``system.x`` towards the
          constraint, race-free (colour the constraints, or gather Jacobi
          corrections per particle) so results are the same bit for bit, run
-         to run; pinned particles (``inv_mass == 0``) never move;
+         to run; pinned particles (``inv_mass == 0``) never move. Here and in
+         ``finish``, ``dt`` is the integrator's position step ``h``
+         (``Integrator.position_step``: ``dt`` for most methods, BDF2's
+         ``2 dt / 3``), what a compliance divides by (``alpha / h^2``);
        - ``finish(dt, x_start)``: once after the passes (friction);
          ``x_start`` holds the positions at the start of the step (set
          ``uses_x_start = False`` if it is never read);

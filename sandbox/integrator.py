@@ -166,6 +166,25 @@ class Integrator:
     def reset(self) -> None:
         """Forget any history; the next step starts from ``system.x`` and ``system.v``."""
 
+    @ti.func
+    def position_step(self, dt):
+        """``h`` of the step just taken: how a change of the new velocity moves the new position,
+        ``dx = h dv`` (``dt`` for every method ending in ``x += dt v``; BDF2's ``2 dt / 3``).
+
+        Constraints are projected with it: the velocity fix is ``(x - x_free) / h`` and a compliant
+        constraint's ``alpha / h^2`` (XPBD), so a projected state at rest stays at rest. A method
+        whose ``h`` changes at run time keeps it in a field and returns it here.
+        """
+        return dt
+
+    @ti.kernel
+    def _position_step(self, dt: float) -> float:
+        return self.position_step(dt)
+
+    def position_step_value(self, dt: float) -> float:
+        """:meth:`position_step` from Python, after a step (the slow path projects with it)."""
+        return float(self._position_step(dt))
+
     def step(self, system, dt: float) -> None:
         """One step of ``dt`` from Python: the plan, stage by stage (override for a Python-level method)."""
         if self._plan is None:

@@ -235,8 +235,8 @@ class Simulation:
         self.integrator.step(system, dt)
         if pins:
             pins._place(dt)
-        if solver:
-            solver.project(system, dt)
+        if solver:   # with the integrator's position step (dt, or BDF2's 2 dt / 3)
+            solver.project(system, self.integrator.position_step_value(dt))
         if drag is not None:
             p, start, goal = drag
             start, goal = np.asarray(start, dtype=np.float64), np.asarray(goal, dtype=np.float64)

@@ -89,8 +89,8 @@ class CompiledStep:
         ti.loop_config(serialize=True)
         for k in range(steps):
             self._integrate(poses, k, t0 + k * dt, dt)
-            if ti.static(self.has_constraints):
-                self.solver.project_all(dt, iterations, tolerance)
+            if ti.static(self.has_constraints):   # (with the integrator's position step, see Integrator)
+                self.solver.project_all(self.integrator.position_step(dt), iterations, tolerance)
             if hand >= 0:
                 self._hand(hand, (k0 + k + 1) / n_hand, sx, sy, sz, gx, gy, gz, 1.0 / (n_hand * dt))
 
@@ -108,15 +108,16 @@ class CompiledStep:
 
     @ti.kernel
     def _pass(self, dt: float):
-        self.solver.relax(dt)
+        self.solver.relax(self.integrator.position_step(dt))
 
     @ti.kernel
     def _passes_finish(self, dt: float, passes: ti.template(), hand: ti.i32, fraction: float,
                        sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
         # every pass in one launch (unrolled: a parallel loop cannot sit in a runtime loop of passes)
+        h = self.integrator.position_step(dt)
         for _ in ti.static(range(passes)):
-            self.solver.relax(dt)
-        self.solver.finish(dt)
+            self.solver.relax(h)
+        self.solver.finish(h)
         if hand >= 0:
             self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
 
@@ -124,14 +125,14 @@ class CompiledStep:
     def _local(self, dt: float, iterations: ti.i32, hand: ti.i32, fraction: float,
                sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
         # particle-local constraints: each particle's passes, friction and velocity fix in one loop
-        self.solver.project_local(dt, iterations)
+        self.solver.project_local(self.integrator.position_step(dt), iterations)
         if hand >= 0:
             self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
 
     @ti.kernel
     def _finish(self, dt: float, hand: ti.i32, fraction: float,
                 sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
-        self.solver.finish(dt)
+        self.solver.finish(self.integrator.position_step(dt))
         if hand >= 0:
             self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
 

@@ -77,14 +77,6 @@ def chain_for_integrators():
     return sandbox.Simulation(chain_scene("xpbd"), precision="f64")
 
 
-#: integrators whose free step at rest moves by another multiple of g dt^2 than 1, so that xpbd's
-#: multipliers (alpha / dt^2) and the solver's velocity fix ((x - x_free) / dt) carry that multiple
-#: of the weight: BDF2's x+ = (4 x - x-)/3 + 2 dt/3 v+ settles with a drift v = g dt / 3 and a free
-#: step of 2/3 g dt^2. The remedy, a position step h declared by the integrator and used for
-#: alpha / h^2 and (x - x_free) / h, changes the solver's contract: not done yet (issue 15)
-REST_STEP = {"bdf2": 2 / 3}
-
-
 @pytest.mark.parametrize("path", ["fused", "python"])
 def test_every_integrator_keeps_the_xpbd_equilibrium(chain_for_integrators, integrator, path):
     sim = chain_for_integrators
@@ -98,7 +90,7 @@ def test_every_integrator_keeps_the_xpbd_equilibrium(chain_for_integrators, inte
         sim.system.set_particle(p, x[0] - [0.0, below[p], 0.0], (0.0, 0.0, 0.0))
     sim.step(500)   # 0.5 s: about 15 periods of the chain's slowest longitudinal mode
     assert sim.runs_fused == (path == "fused")
-    np.testing.assert_allclose(stretch(sim), REST_STEP.get(integrator, 1.0) * TARGET, rtol=0.03)
+    np.testing.assert_allclose(stretch(sim), TARGET, rtol=0.03)
 
 
 def test_compliance_per_family_and_body():
