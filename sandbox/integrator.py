@@ -182,7 +182,10 @@ class Integrator:
         return self.position_step(dt)
 
     def position_step_value(self, dt: float) -> float:
-        """:meth:`position_step` from Python, after a step (the slow path projects with it)."""
+        """:meth:`position_step` from Python, after a step (the slow path projects with it); no kernel
+        launch for a method that keeps the default ``dt``."""
+        if type(self).position_step is Integrator.position_step:
+            return dt
         return float(self._position_step(dt))
 
     def step(self, system, dt: float) -> None:

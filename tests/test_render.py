@@ -101,15 +101,14 @@ def test_png_frames_instead_of_a_video(scene, tmp_path):
     assert iio.imread(files[0]).shape[:2] == (48, 64)
 
 
-def test_interrupted_render_leaves_no_file(scene, tmp_path):
-    out = tmp_path / "long.mp4"
-    proc = subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), "-o", str(out),
+def _interrupt_long_render(scene, output_args, ready):
+    """Start a 600 s render, press Ctrl-C once ``ready()`` holds; returns (exit code, stderr)."""
+    proc = subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), *output_args,
                              "--duration", "600", "--size", "64x48", "--quiet"],
                             env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120
-        # wait until frames are being encoded into the temporary file beside the output
-        while not any("partial" in p.name and p.stat().st_size > 0 for p in tmp_path.iterdir()):
+        while not ready():
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline
             time.sleep(0.1)
@@ -118,7 +117,15 @@ def test_interrupted_render_leaves_no_file(scene, tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 130
+    return proc.returncode, err
+
+
+def test_interrupted_render_leaves_no_file(scene, tmp_path):
+    out = tmp_path / "long.mp4"
+    # interrupted once frames are being encoded into the temporary file beside the output
+    code, err = _interrupt_long_render(
+        scene, ["-o", str(out)], lambda: any("partial" in p.name and p.stat().st_size > 0 for p in tmp_path.iterdir()))
+    assert code == 130
     assert "interrupted" in err
     assert "Traceback" not in err
     assert not out.exists()
@@ -415,21 +422,9 @@ def test_frames_into_a_folder_with_files_needs_overwrite(scene, tmp_path, monkey
 
 def test_interrupted_frames_render_says_what_it_kept(scene, tmp_path):
     folder = tmp_path / "frames"
-    proc = subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), "--frames", str(folder),
-                             "--duration", "600", "--size", "64x48", "--quiet"],
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 120
-        while len(list(folder.glob("frame_*.png"))) < 3:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline
-            time.sleep(0.1)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 130
+    code, err = _interrupt_long_render(scene, ["--frames", str(folder)],
+                                       lambda: len(list(folder.glob("frame_*.png"))) >= 3)
+    assert code == 130
     kept = sorted(folder.iterdir())
     assert [p.name for p in kept] == [f"frame_{k:05d}.png" for k in range(len(kept))]  # no partial PNG
     assert f"interrupted; the {len(kept)} PNG frames written so far are kept in {folder}" in err
