@@ -1,25 +1,40 @@
-"""Self-collision: particles keep a thickness from every particle they share no spring with.
+"""Self-collision: particles keep a thickness from one another and from the cloth's triangles.
 
-Each particle keeps a list of its contact candidates: the particles within ``thickness +
-margin`` of it that share no spring with it, found through a hashed grid of cells of that size
-(a counting sort). The lists are rebuilt, at the start of a step, whenever some particle has
-moved more than a quarter of the margin since the last build (a Verlet list: a pair that can
-touch within the step is still listed), so a cloth at rest costs little. The relaxation passes
-push apart each listed pair ``p, q`` closer than the thickness ``h`` (``d = x_q - x_p``,
-``n = d / |d|``),
+Two kinds of contact, both between things that share no spring:
 
-    x_p -= w_p / (w_p + w_q) (h - |d|) n,
+- **particle-particle**, ``p, q`` closer than the thickness ``h`` (``d = x_q - x_p``, ``n = d / |d|``)::
 
-gathered per particle and averaged over its contacts (Jacobi, Macklin et al. 2014, sec. 4.2:
-race-free, the same bit for bit, run to run, serial or parallel). Friction, once after the
-passes, removes the fraction ``friction`` of each contact's relative sliding over the step
-(PBD's position-level friction, without the Coulomb cone). A particle that moves more than
-about ``margin / 4`` in one step can miss a contact; a list holds at most ``NEIGHBOURS``
-candidates (``overflow`` counts the rest).
+      x_p -= w_p / (w_p + w_q) (h - |d|) n
 
-Particle-particle contact only: a particle can slip through the middle of a triangle whose
-corners are more than ``2 h`` apart, so ``thickness`` should be close to the cloth's particle
-spacing.
+- **particle-triangle** (vertex-face), ``p`` closer than ``h`` to the point ``y = sum b_k x_k`` of
+  a cloth triangle ``(a, b, c)`` nearest to it (barycentric ``b_k``, Ericson's *Real-Time
+  Collision Detection*, sec. 5.1.5; ``n = (x_p - y) / |x_p - y|``, ``C = h - |x_p - y|``,
+  ``s = C / (w_p + sum b_k^2 w_k)``)::
+
+      x_p += w_p s n,    x_k -= b_k w_k s n
+
+  (the PBD projection of ``|x_p - y| >= h``: it keeps the momentum, as the gradients sum to zero).
+  A triangle is skipped for ``p`` when ``p`` is a corner of it or shares a spring with one.
+
+Each particle keeps lists of its candidates: the particles and triangles within ``thickness +
+margin`` of it, found through two hashed grids of cells of that size (a counting sort; a
+triangle sits in every cell its bounding box overlaps, and is reported once, from the lowest
+cell where box and query overlap: Teschner et al. 2003), and, for each of its triangle
+corners, the contacts it takes part in as a corner (sorted, so the sums run in a fixed
+order). The lists are rebuilt at the start of a step whenever some particle has moved more than
+a quarter of the margin since the last build (a Verlet list: a pair that can touch within the
+step is still listed), so a cloth at rest costs little.
+
+The relaxation passes gather, per particle, the corrections of every contact it takes part in
+and apply their average (Jacobi, Macklin et al. 2014, sec. 4.2: race-free, the same bit for
+bit, run to run; serial and parallel kernels agree to round-off, as fast math may contract
+products differently in the two). Friction, once after the passes, is Coulomb's: each
+contact's relative sliding over the step is removed (sticking), shared as the normal push is,
+but a particle's friction correction is at most ``friction`` times the normal correction the
+passes gave it in the step (sliding; so friction decelerates a particle sliding on a layer at
+``friction * g``). A particle that moves more than about ``margin / 4`` in one step can miss a
+contact; a list holds at most ``NEIGHBOURS`` particles, ``TRIANGLES`` triangles and ``CORNERS``
+corner contacts (``overflow`` counts the rest).
 """
 
 from typing import Annotated
@@ -33,25 +48,63 @@ from sandbox import Constraint, register_constraint, runtime
 __all__ = ["SelfCollision", "SelfCollisionParams"]
 
 _HASH = (73856093, 19349663, 83492791)
-#: at most this many contact candidates a particle a step (a cloth layer packs about 8 at margin = thickness / 4)
+#: at most this many contact candidates of each kind a particle (a cloth layer brings about 4
+#: particles and 8 triangles at margin = thickness / 4)
 NEIGHBOURS = 32
+TRIANGLES = 32
+#: at most this many contacts a particle takes part in as a triangle's corner
+CORNERS = 64
 
 
 class SelfCollisionParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
     thickness: Annotated[float, Strict(), Field(gt=0)] = Field(
-        description="the least distance between two particles that share no spring [m]")
-    friction: Annotated[float, Strict(), Field(ge=0, le=1)] = Field(
-        0.3, description="fraction of a contact's relative sliding removed each step")
+        description="the least distance between two particles that share no spring, and between a "
+                    "particle and a cloth triangle it shares no spring with [m]")
+    friction: Annotated[float, Strict(), Field(ge=0)] = Field(
+        0.3, description="Coulomb friction coefficient of the contacts: the sliding removed in a step is at "
+                         "most this times the normal push")
     margin: Annotated[float, Strict(), Field(gt=0)] | None = Field(
         None, description="added to the thickness for the contact lists [m]: they are rebuilt when a particle "
                           "has moved a quarter of it; default: a quarter of the thickness")
 
 
+@ti.func
+def closest_on_triangle(p, a, b, c, dtype: ti.template()):
+    """Barycentric weights of the point of triangle ``(a, b, c)`` nearest to ``p`` (Ericson 5.1.5:
+    the Voronoi regions of the corners, then of the edges, then the face)."""
+    ab, ac = b - a, c - a
+    ap, bp, cp = p - a, p - b, p - c
+    d1, d2 = ab.dot(ap), ac.dot(ap)
+    d3, d4 = ab.dot(bp), ac.dot(bp)
+    d5, d6 = ab.dot(cp), ac.dot(cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    weights = ti.Vector([1.0, 0.0, 0.0], dtype)
+    if d1 <= 0 and d2 <= 0:
+        pass                                            # corner a
+    elif d3 >= 0 and d4 <= d3:
+        weights = ti.Vector([0.0, 1.0, 0.0], dtype)   # corner b
+    elif d6 >= 0 and d5 <= d6:
+        weights = ti.Vector([0.0, 0.0, 1.0], dtype)   # corner c
+    elif vc <= 0 and d1 >= 0 and d3 <= 0:
+        v = d1 / (d1 - d3)                              # edge ab
+        weights = ti.Vector([1.0 - v, v, 0.0], dtype)
+    elif vb <= 0 and d2 >= 0 and d6 <= 0:
+        w = d2 / (d2 - d6)                              # edge ac
+        weights = ti.Vector([1.0 - w, 0.0, w], dtype)
+    elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))         # edge bc
+        weights = ti.Vector([0.0, 1.0 - w, w], dtype)
+    elif va + vb + vc > 0:
+        v, w = vb / (va + vb + vc), vc / (va + vb + vc)  # the face
+        weights = ti.Vector([1.0 - v - w, v, w], dtype)
+    return weights
+
+
 @register_constraint("self_collision")
 @ti.data_oriented
 class SelfCollision(Constraint):
-    """Self-collision: particles sharing no spring stay a thickness apart, with friction (a hashed grid)."""
+    """Self-collision: particles keep a thickness from each other and from cloth triangles, with Coulomb friction."""
 
     params_model = SelfCollisionParams
     methods = ("jacobi",)
@@ -64,25 +117,31 @@ class SelfCollision(Constraint):
 
     def bind(self, system, method: str = "jacobi", omega: float = 1.0) -> None:
         super().bind(system, method, omega)
-        n = system.n
+        n, dtype = system.n, system.dtype
         self.cell = self.thickness + self.margin
         self.buckets = 1 << max(int(np.ceil(np.log2(2 * n))), 4)   # a power of two >= 2 n
-        self.cell_of = ti.Vector.field(3, ti.i32, n)    # each particle's cell at the start of the step
+        self.cell_of = ti.Vector.field(3, ti.i32, n)    # each particle's cell at the last build
         self.bucket_count = ti.field(ti.i32, self.buckets)
         self.bucket_start = ti.field(ti.i32, self.buckets + 1)
         self.sorted = ti.field(ti.i32, n)                # particles by bucket
-        self.dx = ti.Vector.field(3, system.dtype, n)
+        self.dx = ti.Vector.field(3, dtype, n)
+        #: each particle's normal push in the step so far [m] (friction's bound)
+        self.pushed = ti.field(dtype, n)
         self.neighbours = ti.field(ti.i32, (n, NEIGHBOURS))
         self.neighbour_count = ti.field(ti.i32, n)
-        #: candidates that did not fit in a particle's list, summed over the run
+        #: candidates that did not fit in a particle's lists, summed over the run
         self.overflow = ti.field(ti.i32, ())
         #: the positions at the last build of the lists, the largest move since [m^2], and the builds so far
-        self.x_built = ti.Vector.field(3, system.dtype, n)
-        self._moved = ti.field(system.dtype, ())
+        self.x_built = ti.Vector.field(3, dtype, n)
+        self._moved = ti.field(dtype, ())
         self.builds = ti.field(ti.i32, ())
         runtime.write(lambda: self.x_built.fill(1e30))   # the first step builds
+        self._bind_joined(system)
+        self._bind_triangles(system)
+
+    def _bind_joined(self, system) -> None:
         # the particles each one shares a spring with (CSR): those pairs are never in contact
-        ends = system.arrays.springs
+        n, ends = system.n, system.arrays.springs
         owner = np.concatenate([ends[:, 0], ends[:, 1]]) if len(ends) else np.zeros(0, np.int64)
         other = np.concatenate([ends[:, 1], ends[:, 0]]) if len(ends) else np.zeros(0, np.int64)
         order = np.lexsort((other, owner))
@@ -93,6 +152,37 @@ class SelfCollision(Constraint):
         starts, joined = np.cumsum(starts).astype(np.int32), other[order].astype(np.int32)
         runtime.write(lambda: self._load(starts, joined if len(joined) else np.zeros(1, np.int32)))
 
+    def _bind_triangles(self, system) -> None:
+        # the cloth's triangles, their hashed grid (a triangle in each cell its box overlaps; at
+        # most 8 cells each while it is smaller than a cell, the rest count as overflow), each
+        # particle's candidate triangles and its contacts as a corner
+        n = system.n
+        parts = [b.triangles for b in system.arrays.bodies if b.triangles is not None]
+        corners = np.concatenate(parts).astype(np.int32) if parts else np.zeros((0, 3), np.int32)
+        self.n_triangles = len(corners)
+        t = max(self.n_triangles, 1)
+        self.corners = ti.Vector.field(3, ti.i32, t)
+        self.box_low = ti.Vector.field(3, ti.i32, t)
+        self.box_high = ti.Vector.field(3, ti.i32, t)
+        self.box_min = ti.Vector.field(3, system.dtype, t)   # the bounding boxes themselves [m]
+        self.box_max = ti.Vector.field(3, system.dtype, t)
+        self.entry_capacity = 8 * t
+        self.entry_buckets = 1 << max(int(np.ceil(np.log2(self.entry_capacity))), 4)
+        self.entry_count = ti.field(ti.i32, self.entry_buckets)
+        self.entry_start = ti.field(ti.i32, self.entry_buckets + 1)
+        self.entry_triangle = ti.field(ti.i32, self.entry_capacity)
+        self.entry_cell = ti.Vector.field(3, ti.i32, self.entry_capacity)
+        self.triangles = ti.field(ti.i32, (n, TRIANGLES if self.n_triangles else 1))
+        self.triangle_count = ti.field(ti.i32, n)
+        #: p's contacts as a corner: (point * TRIANGLES + slot in its list) * 4 + corner
+        self.as_corner = ti.field(ti.i32, (n, CORNERS if self.n_triangles else 1))
+        self.corner_count = ti.field(ti.i32, n)
+        #: each particle-triangle contact's push or friction, and its barycentric weights (zero: not touching)
+        self.face_value = ti.Vector.field(3, system.dtype, self.triangles.shape)
+        self.face_weights = ti.Vector.field(3, system.dtype, self.triangles.shape)
+        if self.n_triangles:
+            runtime.write(lambda: self._load_triangles(corners))
+
     @ti.kernel
     def _load(self, starts: ti.types.ndarray(), joined: ti.types.ndarray()):
         for p in range(self.system.n + 1):
@@ -100,12 +190,24 @@ class SelfCollision(Constraint):
         for e in range(joined.shape[0]):
             self.joined[e] = joined[e]
 
-    # -- the grid -----------------------------------------------------------------------
+    @ti.kernel
+    def _load_triangles(self, corners: ti.types.ndarray()):
+        for t in range(corners.shape[0]):
+            self.corners[t] = ti.Vector([corners[t, 0], corners[t, 1], corners[t, 2]])
+
+    # -- the grids ----------------------------------------------------------------------
 
     @ti.func
     def _bucket(self, c):
-        h = (c[0] * _HASH[0]) ^ (c[1] * _HASH[1]) ^ (c[2] * _HASH[2])
-        return h & (self.buckets - 1)
+        return self._hash(c) & (self.buckets - 1)
+
+    @ti.func
+    def _entry_bucket(self, c):
+        return self._hash(c) & (self.entry_buckets - 1)
+
+    @ti.func
+    def _hash(self, c):
+        return (c[0] * _HASH[0]) ^ (c[1] * _HASH[1]) ^ (c[2] * _HASH[2])
 
     @ti.func
     def _joined(self, p, q):
@@ -116,6 +218,13 @@ class SelfCollision(Constraint):
         return found
 
     @ti.func
+    def _skips(self, p, t):
+        """True when triangle ``t`` is not a contact of ``p``: a corner of it, or joined to one."""
+        k = self.corners[t]
+        return (p == k[0] or p == k[1] or p == k[2] or self._joined(p, k[0]) or self._joined(p, k[1])
+                or self._joined(p, k[2]))
+
+    @ti.func
     def start(self, dt):
         # the lists are rebuilt only when some particle has moved a quarter of the margin since the
         # last build (a Verlet list: every pair that can touch within the step is still listed)
@@ -124,12 +233,18 @@ class SelfCollision(Constraint):
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             ti.atomic_max(self._moved[None], (s.x[p] - self.x_built[p]).norm_sqr())
+            self.pushed[p] = 0.0
         rebuild = ti.static((0.25 * self.margin) ** 2)
         # (the condition sits inside each loop: a loop under an `if` would not run in parallel)
         ti.loop_config(serialize=s.serial)
         for b in range(self.buckets):
             if self._moved[None] > rebuild:
                 self.bucket_count[b] = 0
+        if ti.static(self.n_triangles > 0):
+            ti.loop_config(serialize=s.serial)
+            for b in range(self.entry_buckets):
+                if self._moved[None] > rebuild:
+                    self.entry_count[b] = 0
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             if self._moved[None] > rebuild:
@@ -137,35 +252,67 @@ class SelfCollision(Constraint):
                 self.cell_of[p] = c
                 self.x_built[p] = s.x[p]
                 ti.atomic_add(self.bucket_count[self._bucket(c)], 1)
-        # counting sort of the particles into the buckets of their cells (serial fill: a fixed order)
+        if ti.static(self.n_triangles > 0):
+            ti.loop_config(serialize=s.serial)
+            for t in range(self.n_triangles):
+                if self._moved[None] > rebuild:
+                    k = self.corners[t]
+                    a, b, c = s.x[k[0]], s.x[k[1]], s.x[k[2]]
+                    self.box_min[t], self.box_max[t] = ti.min(a, b, c), ti.max(a, b, c)
+                    low = ti.floor(self.box_min[t] / self.cell, ti.i32)
+                    high = ti.floor(self.box_max[t] / self.cell, ti.i32)
+                    self.box_low[t], self.box_high[t] = low, high
+                    for i, j, l in ti.ndrange((low[0], high[0] + 1), (low[1], high[1] + 1), (low[2], high[2] + 1)):
+                        ti.atomic_add(self.entry_count[self._entry_bucket(ti.Vector([i, j, l]))], 1)
+        # counting sorts of the particles and the triangles into their buckets (serial fill: a fixed order)
         ti.loop_config(serialize=True)
         for _ in range(1):
             if self._moved[None] > rebuild:
-                total = 0
-                for b in range(self.buckets):
-                    self.bucket_start[b] = total
-                    total += self.bucket_count[b]
-                    self.bucket_count[b] = 0
-                self.bucket_start[self.buckets] = total
+                self._prefix(self.bucket_count, self.bucket_start, self.buckets)
                 for p in range(s.n):
                     b = self._bucket(self.cell_of[p])
                     self.sorted[self.bucket_start[b] + self.bucket_count[b]] = p
                     self.bucket_count[b] += 1
+                if ti.static(self.n_triangles > 0):
+                    self._prefix(self.entry_count, self.entry_start, self.entry_buckets)
+                    for t in range(self.n_triangles):
+                        low, high = self.box_low[t], self.box_high[t]
+                        for i, j, l in ti.ndrange((low[0], high[0] + 1), (low[1], high[1] + 1),
+                                                  (low[2], high[2] + 1)):
+                            c = ti.Vector([i, j, l])
+                            b = self._entry_bucket(c)
+                            e = self.entry_start[b] + self.entry_count[b]
+                            self.entry_count[b] += 1
+                            if e < self.entry_capacity:
+                                self.entry_triangle[e], self.entry_cell[e] = t, c
                 self.builds[None] += 1
         self._gather(rebuild)
+        if ti.static(self.n_triangles > 0):
+            self._gather_corners(rebuild)
+
+    @ti.func
+    def _prefix(self, count: ti.template(), start: ti.template(), buckets: ti.template()):
+        total = 0
+        for b in range(buckets):
+            start[b] = total
+            total += count[b]
+            count[b] = 0
+        start[buckets] = total
 
     @ti.func
     def _gather(self, rebuild: ti.template()):
-        # each particle's candidates for the step: within thickness + margin at its start, joined by
-        # no spring (a particle's list is capped at NEIGHBOURS; `overflow` counts what did not fit)
+        # each particle's candidates for the step, joined by no spring: the particles within
+        # thickness + margin at the build, and the triangles as near (a list is capped; `overflow`
+        # counts what did not fit)
         s = self.system
         x = ti.static(s.x)
-        reach2 = ti.static((self.thickness + self.margin) ** 2)
+        reach = ti.static(self.thickness + self.margin)
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             if self._moved[None] > rebuild:
                 xp, home = x[p], self.cell_of[p]
-                count = 0
+                count, found = 0, 0
+                self.triangle_count[p] = 0
                 for o in ti.static(range(27)):
                     c = home + ti.Vector([o // 9 - 1, o // 3 % 3 - 1, o % 3 - 1])
                     b = self._bucket(c)
@@ -173,18 +320,127 @@ class SelfCollision(Constraint):
                         q = self.sorted[k]
                         # (a bucket holds every cell hashed to it: only the particles of cell c count)
                         if q != p and (self.cell_of[q] == c).all():
-                            if (x[q] - xp).norm_sqr() < reach2 and not self._joined(p, q):
+                            if (x[q] - xp).norm_sqr() < reach * reach and not self._joined(p, q):
                                 if count < NEIGHBOURS:
                                     self.neighbours[p, count] = q
                                     count += 1
                                 else:
                                     ti.atomic_add(self.overflow[None], 1)
+                    if ti.static(self.n_triangles > 0):
+                        query_low = ti.floor((xp - reach) / self.cell, ti.i32)
+                        b = self._entry_bucket(c)
+                        for e in range(self.entry_start[b], ti.min(self.entry_start[b + 1], self.entry_capacity)):
+                            t = self.entry_triangle[e]
+                            # once per triangle: from the lowest cell shared by its box and the query;
+                            # only a box within reach can hold a point within reach
+                            # (nested ifs: `and` does not short-circuit in a kernel)
+                            if (self.entry_cell[e] == c).all() and (ti.max(self.box_low[t], query_low) == c).all():
+                                outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
+                                if outside.norm_sqr() < reach * reach:
+                                    if not self._skips(p, t):
+                                        self._add_triangle(p, t, found, reach)
+                                        found = self.triangle_count[p]
                 self.neighbour_count[p] = count
+        if ti.static(self.n_triangles > 0):
+            ti.loop_config(serialize=True)
+            for _ in range(1):   # entries beyond the capacity (a triangle larger than a cell)
+                if self._moved[None] > rebuild:
+                    spill = self.entry_start[self.entry_buckets] - self.entry_capacity
+                    if spill > 0:
+                        self.overflow[None] += spill
+
+    @ti.func
+    def _add_triangle(self, p, t, found, reach):
+        x = ti.static(self.system.x)
+        k = self.corners[t]
+        weights = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
+        y = weights[0] * x[k[0]] + weights[1] * x[k[1]] + weights[2] * x[k[2]]
+        if (x[p] - y).norm_sqr() < reach * reach:
+            if found < TRIANGLES:
+                self.triangles[p, found] = t
+                self.triangle_count[p] = found + 1
+            else:
+                ti.atomic_add(self.overflow[None], 1)
+
+    @ti.func
+    def _gather_corners(self, rebuild: ti.template()):
+        # each corner's contacts, appended in any order, then sorted (a fixed order for the sums)
+        s = self.system
+        ti.loop_config(serialize=s.serial)
+        for p in range(s.n):
+            if self._moved[None] > rebuild:
+                self.corner_count[p] = 0
+        ti.loop_config(serialize=s.serial)
+        for p in range(s.n):
+            if self._moved[None] > rebuild:
+                for slot in range(self.triangle_count[p]):
+                    k = self.corners[self.triangles[p, slot]]
+                    for corner in ti.static(range(3)):
+                        at = ti.atomic_add(self.corner_count[k[corner]], 1)
+                        if at < CORNERS:
+                            self.as_corner[k[corner], at] = (p * TRIANGLES + slot) * 4 + corner
+                        else:
+                            ti.atomic_add(self.overflow[None], 1)
+        ti.loop_config(serialize=s.serial)
+        for p in range(s.n):
+            if self._moved[None] > rebuild:
+                count = ti.min(self.corner_count[p], CORNERS)
+                self.corner_count[p] = count
+                for i in range(1, count):   # insertion sort: a handful of entries
+                    key = self.as_corner[p, i]
+                    j = i - 1
+                    while j >= 0 and self.as_corner[p, j] > key:
+                        self.as_corner[p, j + 1] = self.as_corner[p, j]
+                        j -= 1
+                    self.as_corner[p, j + 1] = key
+
+    # -- the contacts -------------------------------------------------------------------
+
+    @ti.func
+    def _face(self, point, slot, x: ti.template()):
+        """The contact of ``point`` with its candidate triangle ``slot``: its corners, their
+        barycentric weights, the normal, the depth ``h - |x_p - y|`` and ``1 / (w_p + sum b^2 w)``."""
+        w = ti.static(self.system.inv_mass)
+        k = self.corners[self.triangles[point, slot]]
+        xp = x[point]
+        b = closest_on_triangle(xp, x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
+        d = xp - (b[0] * x[k[0]] + b[1] * x[k[1]] + b[2] * x[k[2]])
+        dist = d.norm()
+        normal = d / dist if dist > 0 else ti.Vector.zero(self.system.dtype, 3)
+        weight = w[point] + b[0] ** 2 * w[k[0]] + b[1] ** 2 * w[k[1]] + b[2] ** 2 * w[k[2]]
+        inverse = 1.0 / weight if weight > 0 and dist > 0 else 0.0
+        return k, b, normal, self.thickness - dist, inverse
+
+    @ti.func
+    def _faces(self, mode: ti.template(), x_start: ti.template()):
+        """Each particle-triangle contact once, into ``face_value`` (``s n`` for the push, mode 0;
+        ``(u - (u.n) n) / (w_p + sum b^2 w)`` for friction, mode 1, with ``u`` the point's sliding
+        over the step relative to the triangle's) and ``face_weights`` (the barycentric ``b``;
+        zero for a contact not touching)."""
+        s = self.system
+        x = ti.static(s.x)
+        slack = ti.static(self.thickness * (0.02 if mode == 1 else 0.0))
+        ti.loop_config(serialize=s.serial)
+        for p in range(s.n):
+            for slot in range(self.triangle_count[p]):
+                k, b, normal, depth, inverse = self._face(p, slot, x)
+                value = ti.Vector.zero(s.dtype, 3)
+                if depth + slack > 0 and inverse > 0:
+                    if ti.static(mode == 0):
+                        value = inverse * depth * normal
+                    else:
+                        u = (x[p] - x_start[p]) - (b[0] * (x[k[0]] - x_start[k[0]]) + b[1] * (x[k[1]] - x_start[k[1]])
+                                                   + b[2] * (x[k[2]] - x_start[k[2]]))
+                        value = inverse * (u - u.dot(normal) * normal)
+                else:
+                    b = ti.Vector.zero(s.dtype, 3)
+                self.face_value[p, slot], self.face_weights[p, slot] = value, b
 
     @ti.func
     def _contacts(self, p, mode: ti.template(), x_start):
-        """Over the contacts of ``p``: the averaged push (mode 0), friction (mode 1), or the deepest
-        penetration (mode 2, in the first component)."""
+        """Over the contacts of ``p``: the averaged push (mode 0), the averaged friction (mode 1),
+        or the deepest penetration (mode 2, in the first component). Modes 0 and 1 read the
+        particle-triangle contacts from ``_faces``."""
         s = self.system
         x, w = ti.static(s.x, s.inv_mass)
         xp = x[p]
@@ -192,8 +448,8 @@ class SelfCollision(Constraint):
         active = 0
         # (friction also acts on contacts just resolved, a little beyond the thickness)
         reach2 = ti.static(self.thickness ** 2 * (1.04 if mode == 1 else 1.0))
-        for k in range(self.neighbour_count[p]):
-            q = self.neighbours[p, k]
+        for i in range(self.neighbour_count[p]):
+            q = self.neighbours[p, i]
             d = x[q] - xp
             dist2 = d.norm_sqr()
             if 0 < dist2 < reach2:
@@ -204,10 +460,26 @@ class SelfCollision(Constraint):
                     total -= share * (self.thickness - dist) * normal
                 elif ti.static(mode == 1):
                     u = (xp - x_start[p]) - (x[q] - x_start[q])   # relative sliding this step
-                    total -= share * self.friction * (u - u.dot(normal) * normal)
+                    total -= share * (u - u.dot(normal) * normal)
                 else:
                     total[0] = ti.max(total[0], self.thickness - dist)
                 active += 1
+        if ti.static(self.n_triangles > 0):
+            sign = ti.static(1.0 if mode == 0 else -1.0)   # the push moves the point out; friction against its sliding
+            for slot in range(self.triangle_count[p]):     # p against a triangle
+                if ti.static(mode == 2):
+                    total[0] = ti.max(total[0], self._face(p, slot, x)[3])
+                elif self.face_weights[p, slot].sum() > 0:
+                    total += sign * w[p] * self.face_value[p, slot]
+                    active += 1
+            if ti.static(mode != 2):
+                for i in range(self.corner_count[p]):     # p as the corner of a triangle, against a point
+                    code = self.as_corner[p, i]
+                    point, slot, corner = code // (4 * TRIANGLES), code // 4 % TRIANGLES, code % 4
+                    share = self.face_weights[point, slot][corner] * w[p]
+                    if share > 0:
+                        total -= sign * share * self.face_value[point, slot]
+                        active += 1
         if ti.static(mode != 2):
             if active > 0:
                 total /= active
@@ -218,20 +490,29 @@ class SelfCollision(Constraint):
     @ti.func
     def relax(self, dt):
         s = self.system
+        if ti.static(self.n_triangles > 0):
+            self._faces(0, s.x)
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             self.dx[p] = self.omega * self._contacts(p, 0, s.x)
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             s.x[p] += self.dx[p]
+            self.pushed[p] += self.dx[p].norm()
 
     @ti.func
     def finish(self, dt, x_start: ti.template()):
+        # Coulomb: the sliding removed is at most `friction` times the normal push of the step
         s = self.system
         if ti.static(self.friction > 0):
+            if ti.static(self.n_triangles > 0):
+                self._faces(1, x_start)
             ti.loop_config(serialize=s.serial)
             for p in range(s.n):
-                self.dx[p] = self._contacts(p, 1, x_start)
+                stick = self._contacts(p, 1, x_start)
+                bound = self.friction * self.pushed[p]
+                size = stick.norm()
+                self.dx[p] = stick * (bound / size if size > bound else 1.0)
             ti.loop_config(serialize=s.serial)
             for p in range(s.n):
                 s.x[p] += self.dx[p]

@@ -60,13 +60,25 @@ def test_the_run_is_the_same_bit_for_bit(heap):
 
 
 def test_step_mode_gives_the_same_run(heap):
-    # parallel loops (a GPU, a large system on many threads): the same contacts in the same order
+    # parallel loops (a GPU, a large system on many threads): the same contacts in the same order,
+    # a run that repeats bit for bit, and the serial run's positions to round-off (fast math lets
+    # the compiler contract a*b - c*d differently in the two kernels; the fold amplifies it later)
     sim, _ = heap
     sim.reset()
+    builds = sim.solver.constraints[0].builds[None]
     sim.step(600)
-    frame = sim.positions()
     parallel = sandbox.Simulation(SCENE)
     parallel.system.serial_forces = parallel.system.serial = False
+    parallel.step(600)
+    frame = parallel.positions()
+    assert np.abs(frame - sim.positions()).max() < 1e-5
+    serial_lists, parallel_lists = sim.solver.constraints[0], parallel.solver.constraints[0]
+    assert serial_lists.builds[None] - builds == parallel_lists.builds[None] > 100
+    for lists, count in (("neighbours", "neighbour_count"), ("triangles", "triangle_count"), ("as_corner", "corner_count")):
+        live = [[row[:n] for row, n in zip(getattr(c, lists).to_numpy(), getattr(c, count).to_numpy())]
+                for c in (serial_lists, parallel_lists)]
+        assert sum(map(len, live[0])) > 0 and all(np.array_equal(a, b) for a, b in zip(*live)), lists
+    parallel.reset()
     parallel.step(600)
     np.testing.assert_array_equal(parallel.positions(), frame)
 
