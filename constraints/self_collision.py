@@ -116,7 +116,9 @@ class SelfCollision(Constraint):
         self.margin = 0.25 * params.thickness if params.margin is None else params.margin
 
     def bind(self, system, method: str = "jacobi", omega: float = 1.0) -> None:
-        super().bind(system, method, omega)
+        # contacts are not over-relaxed: an overshoot would throw the particle off the layer,
+        # and a particle off its layer a step has no friction and creeps down a slope
+        super().bind(system, method, min(omega, 1.0))
         n, dtype = system.n, system.dtype
         self.cell = self.thickness + self.margin
         self.buckets = 1 << max(int(np.ceil(np.log2(2 * n))), 4)   # a power of two >= 2 n
@@ -153,8 +155,8 @@ class SelfCollision(Constraint):
         runtime.write(lambda: self._load(starts, joined if len(joined) else np.zeros(1, np.int32)))
 
     def _bind_triangles(self, system) -> None:
-        # the cloth's triangles, their hashed grid (a triangle in each cell its box overlaps; at
-        # most 8 cells each while it is smaller than a cell, the rest count as overflow), each
+        # the cloth's triangles, their hashed grid (a triangle in each cell its box overlaps; room
+        # for twice as many cells as at the start, the rest count as overflow), each
         # particle's candidate triangles and its contacts as a corner
         n = system.n
         parts = [b.triangles for b in system.arrays.bodies if b.triangles is not None]
@@ -166,7 +168,10 @@ class SelfCollision(Constraint):
         self.box_high = ti.Vector.field(3, ti.i32, t)
         self.box_min = ti.Vector.field(3, system.dtype, t)   # the bounding boxes themselves [m]
         self.box_max = ti.Vector.field(3, system.dtype, t)
-        self.entry_capacity = 8 * t
+        # room for twice the cells the boxes overlap at the start, and at least 8 a triangle
+        x0 = system.arrays.positions[corners] if len(corners) else np.zeros((1, 3, 3))
+        cells = np.floor(x0.max(axis=1) / self.cell) - np.floor(x0.min(axis=1) / self.cell) + 1
+        self.entry_capacity = int(max(2 * cells.prod(axis=1).sum(), 8 * t))
         self.entry_buckets = 1 << max(int(np.ceil(np.log2(self.entry_capacity))), 4)
         self.entry_count = ti.field(ti.i32, self.entry_buckets)
         self.entry_start = ti.field(ti.i32, self.entry_buckets + 1)

@@ -1,6 +1,8 @@
 """Self-collision on the heap scene: no two particles that share no spring come closer than the
 thickness (minus a tolerance) over the whole run, and without it they do; the run is the same
-bit for bit; the contact lists never overflow; a scene asking for Gauss-Seidel is refused."""
+bit for bit; the contact lists never overflow; a scene asking for Gauss-Seidel is refused.
+On a coarse cloth, a particle rests on a triangle's face at the thickness, slides to a stop
+as Coulomb's law says and then sticks, and a contact with a free cloth keeps the momentum."""
 
 import numpy as np
 import pytest
@@ -88,3 +90,51 @@ def test_gauss_seidel_is_refused():
     scene["relaxation"] = {"iterations": 4}
     with pytest.raises(sandbox.SceneError, match="jacobi"):
         sandbox.Simulation(scene)
+
+
+H = 0.05   # the thickness of the coarse-cloth scenes
+
+
+def coarse(particle: dict, gravity, friction=0.3, pins=("top_left", "top_right", "bottom_left", "bottom_right")):
+    """A 2 x 2 m horizontal cloth of 2 x 2 particles (two triangles, corners 1 m and more from any
+    point of interest: only their faces can hold it) and one free particle."""
+    return {"dt": 1e-3, "gravity": list(gravity), "integrator": "symplectic_euler",
+            "bodies": [{"type": "cloth", "size": [2.0, 2.0], "resolution": [2, 2], "mass": 1.0,
+                        "position": [0, 0, 0], "orientation": "horizontal", "pins": list(pins),
+                        "springs": {"structural": {"ks": 10.0}}},
+                       {"type": "particles", "particles": [particle]}],
+            "constraints": [{"type": "self_collision", "thickness": H, "friction": friction}],
+            "relaxation": {"iterations": 4, "method": "jacobi"}}
+
+
+def test_a_particle_slides_on_a_face_to_a_coulomb_stop_and_sticks():
+    # a slope of tan 0.1 (gravity tilted), thrown uphill at 1 m/s: it decelerates at
+    # g (mu cos + sin), stops after v0^2 / (2 that), and stays (tan 0.1 < mu: static friction holds)
+    g, slope, mu, v0 = 9.81, np.arctan(0.1), 0.3, 1.0
+    gravity = (-g * np.sin(slope), -g * np.cos(slope), 0.0)
+    sim = sandbox.Simulation(coarse({"position": [-0.6, H, 0.3], "mass": 0.01, "velocity": [v0, 0, 0]}, gravity, mu))
+    heights, path = [], []
+    for _ in range(80):
+        sim.step(10)
+        x = sim.positions()[4]
+        heights.append(x[1])
+        path.append(x[0])
+    stop = v0 ** 2 / (2 * g * (mu * np.cos(slope) + np.sin(slope)))   # 0.128 m, after 0.26 s
+    assert np.asarray(sim.system.arrays.positions[:4] - sim.positions()[:4]).max() == 0   # (pinned)
+    assert abs(max(path) - (-0.6) - stop) < 0.01 * stop
+    assert max(path) - path[-1] < 1e-4                           # it stays where it stopped
+    assert H - 1e-4 < min(heights) and max(heights) < H + 1e-4   # on the face, at the thickness
+    assert int(sim.solver.constraints[0].overflow[None]) == 0
+
+
+def test_a_contact_with_a_free_cloth_keeps_the_momentum():
+    # no gravity, nothing pinned: a 0.1 kg particle thrown at a 1 kg cloth's face at 2 m/s
+    sim = sandbox.Simulation(coarse({"position": [-0.3, 0.2, 0.3], "mass": 0.1, "velocity": [0, -2.0, 0]},
+                                    (0, 0, 0), pins=()), precision="f64")
+    masses = sim.system.arrays.masses[:, None]
+    before = (masses * sim.velocities()).sum(axis=0)
+    sim.step(200)   # the contact starts at 0.075 s
+    v = sim.velocities()
+    np.testing.assert_allclose((masses * v).sum(axis=0), before, atol=1e-12)
+    assert v[4, 1] > -0.5 and (masses[:4] * v[:4]).sum(axis=0)[1] < -0.15   # it passed its momentum on
+    assert sim.solver.residual(sim.system) < 1e-6   # and stays out of the face
