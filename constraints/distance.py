@@ -17,6 +17,19 @@ run. Jacobi computes every pair's correction from the same positions, then
 each particle moves by ``omega`` times the average of its active corrections
 (Macklin et al., "Unified particle physics for real-time applications",
 SIGGRAPH 2014, sec. 4.2), gathered over a CSR adjacency (no atomics).
+
+Tearing: with ``tear_at: e`` a pair stretched past ``(1 + e) l0`` breaks for
+good, measured in ``start``, on the state the step begins from (what the last
+step's passes left, what the viewer shows): never on an integrator's trial
+state nor between two passes, so the break is the same whatever the
+iterations and the path. A rigid pair stretches only where the pairs cannot
+all hold (a chain pulled between two pins), where the passes have not
+converged, or within its ``max_stretch`` slack. A broken pair is no longer
+projected and ``worst()`` skips it; no impulse goes with the break (nothing
+moves), so momentum is kept. On springs the pair's flag is the system's
+``spring_alive`` of its spring: a tearing pair breaks its spring too (its force
+stops, the drawn mesh splits along it), and a spring that tears by its own
+``tear_at`` is no longer held by the constraint.
 """
 
 import typing
@@ -24,14 +37,19 @@ from typing import Annotated, Literal, Union
 
 import numpy as np
 import taichi as ti
-from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator
+from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator, model_validator
 
 from sandbox import Constraint, register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
 
-__all__ = ["Distance", "DistanceParams", "PairSelection", "colour_pairs"]
+__all__ = ["Distance", "DistanceParams", "PairSelection", "colour_pairs", "TEAR_AT_DOC"]
 
 Family = Literal["all", "structural", "shear", "bending", "explicit"]
+
+#: what the ``tear_at`` key of distance-like constraints (``distance``, ``xpbd``) means
+TEAR_AT_DOC = ("a pair stretched past (1 + tear_at) l0 at the start of a step breaks for good (no longer "
+               "projected); on springs its spring breaks too, and a spring that tears on its own is no "
+               "longer held")
 
 
 class PairSelection(BaseModel):
@@ -65,6 +83,14 @@ class DistanceParams(PairSelection):
 
     max_stretch: Annotated[float, Strict(), Field(ge=0)] | None = Field(
         None, description="inequality |xi - xj| <= (1 + max_stretch) l0 instead of |xi - xj| = l0")
+    tear_at: Annotated[float, Strict(), Field(gt=0)] | None = Field(None, description=TEAR_AT_DOC)
+
+    @model_validator(mode="after")
+    def _tears_past_the_slack(self):
+        if self.tear_at is not None and self.max_stretch is not None and self.tear_at <= self.max_stretch:
+            raise ValueError(f"tear_at ({self.tear_at:g}) must exceed max_stretch ({self.max_stretch:g}): "
+                             "a pair would break inside its slack, before the constraint ever held it")
+        return self
 
 
 def _pair_problems(pairs, n: int) -> list[tuple[tuple, str]]:
@@ -101,10 +127,12 @@ class Distance(Constraint):
     uses_x_start = False
     methods = ("gauss_seidel", "jacobi")
 
-    def __init__(self, springs="all", body=None, pairs=None, max_stretch=None):
-        params = DistanceParams(springs=springs, body=body, pairs=pairs, max_stretch=max_stretch)
+    def __init__(self, springs="all", body=None, pairs=None, max_stretch=None, tear_at=None):
+        params = DistanceParams(springs=springs, body=body, pairs=pairs, max_stretch=max_stretch,
+                                tear_at=tear_at)
         self.families = [params.springs] if isinstance(params.springs, str) else list(params.springs)
         self.body, self.pairs, self.max_stretch = params.body, params.pairs, params.max_stretch
+        self.tear_at = params.tear_at
 
     @classmethod
     def check_scene(cls, params: DistanceParams, bodies: list) -> list[tuple[tuple, str]]:
@@ -120,8 +148,9 @@ class Distance(Constraint):
 
     # -- set-up ---------------------------------------------------------------
 
-    def _select(self, arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The constrained pairs (global indices), their rest lengths and spring families (-1: a listed pair)."""
+    def _select(self, arrays) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The constrained pairs (global indices), their rest lengths, spring families and global spring
+        indices (both -1 for a listed pair)."""
         n = len(arrays.positions)
         if self.pairs is not None:
             problems = _pair_problems(self.pairs, n)   # (a scene's were reported on load, with their lines)
@@ -129,7 +158,7 @@ class Distance(Constraint):
                 raise ValueError("; ".join(f"pairs[{where[1]}]: {message}" for where, message in problems))
             pairs = np.array(self.pairs, dtype=np.int64).reshape(-1, 2)
             rest = np.linalg.norm(arrays.positions[pairs[:, 1]] - arrays.positions[pairs[:, 0]], axis=1)
-            return pairs, rest, np.full(len(pairs), -1)
+            return pairs, rest, np.full(len(pairs), -1), np.full(len(pairs), -1)
         keep = np.ones(len(arrays.springs), dtype=bool)
         if "all" not in self.families:
             keep &= np.isin(arrays.family, [FAMILY_NAMES.index(f) for f in self.families])
@@ -141,25 +170,66 @@ class Distance(Constraint):
             in_body = np.zeros_like(keep)
             in_body[layouts[0].first_spring:layouts[0].first_spring + layouts[0].n_springs] = True
             keep &= in_body
-        return arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep], arrays.family[keep]
+        return (arrays.springs[keep].astype(np.int64), arrays.rest_lengths[keep], arrays.family[keep],
+                np.flatnonzero(keep))
 
     def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
         super().bind(system, method, omega)
-        pairs, rest, family = self._select(system.arrays)
+        pairs, rest, family, spring = self._select(system.arrays)
         colours = colour_pairs(pairs, system.n)
         order = np.argsort(colours, kind="stable")
         pairs, rest = pairs[order], rest[order]
         self.pair_family = family[order]  # per constrained pair, in colour order (for subclasses)
+        self.pair_spring = spring[order]  # its global spring index, -1 for a listed pair (host copy)
         self.count = len(pairs)
         self.bounds = np.searchsorted(colours[order], np.arange(colours.max() + 2 if self.count else 1)).tolist()
         m = max(self.count, 1)
         self.ends = ti.Vector.field(2, ti.i32, m)
         self.rest_length = ti.field(system.dtype, m)
+        self.spring = ti.field(ti.i32, m)
+        # listed pairs that tear keep their own flags (1: intact); springs use the system's spring_alive
+        self.pair_alive = ti.field(ti.i32, m if self.tears and self.pairs is not None else 1)
+        if self.tears and self.pairs is None and self.count:
+            system.enable_tearing()   # a spring it breaks leaves the force path and the drawn mesh
         if self.count:
             ends, lengths = pairs.astype(np.int32), system.to_float(rest)
-            runtime.write(lambda: self._load(ends, lengths))
+            springs = self.pair_spring.astype(np.int32)
+            runtime.write(lambda: self._load(ends, lengths, springs))
+        runtime.write(self.reset)
         if self.method == "jacobi":
             self._bind_jacobi(system, pairs)
+
+    @property
+    def tears(self) -> bool:
+        """True if this constraint breaks pairs past ``tear_at``."""
+        return self.tear_at is not None
+
+    @property
+    def follows_springs(self) -> bool:
+        """True if the pairs are springs that can break (read when the step compiles, after every ``bind``:
+        another constraint may have turned the system's tearing on)."""
+        return self.pairs is None and self.count > 0 and self.system.tearing
+
+    @property
+    def breaks(self) -> bool:
+        """True if some pair can be broken (the passes then check each pair's flag)."""
+        return self.follows_springs or (self.tears and self.count > 0)
+
+    def reset(self) -> None:
+        """Mends the listed pairs that tore (torn springs are mended by the system's reset)."""
+        if self.tears and self.pairs is not None:
+            self.pair_alive.fill(1)
+
+    def broken_pairs(self) -> np.ndarray:
+        """The constrained pairs that broke, as ``(K, 2)`` particle indices in ascending order (read back)."""
+        if not self.breaks:
+            return np.zeros((0, 2), dtype=np.int64)
+        if self.follows_springs:
+            alive = self.system.spring_alive.to_numpy()[self.pair_spring] > 0
+        else:
+            alive = self.pair_alive.to_numpy()[:self.count] > 0
+        pairs = self.ends.to_numpy()[:self.count][~alive].astype(np.int64)
+        return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
 
     def _bind_jacobi(self, system, pairs):
         m = max(self.count, 1)
@@ -180,10 +250,11 @@ class Distance(Constraint):
         runtime.write(lambda: self._load_jacobi(starts, entries))
 
     @ti.kernel
-    def _load(self, ends: ti.types.ndarray(), lengths: ti.types.ndarray()):
+    def _load(self, ends: ti.types.ndarray(), lengths: ti.types.ndarray(), springs: ti.types.ndarray()):
         for k in range(ends.shape[0]):
             self.ends[k] = ti.Vector([ends[k, 0], ends[k, 1]])
             self.rest_length[k] = lengths[k]
+            self.spring[k] = springs[k]
 
     @ti.kernel
     def _load_jacobi(self, starts: ti.types.ndarray(), entries: ti.types.ndarray()):
@@ -194,6 +265,32 @@ class Distance(Constraint):
             self.adj_sign[e] = entries[e, 1]
 
     # -- kernels ----------------------------------------------------------------
+
+    @ti.func
+    def _intact(self, k):
+        """True while pair ``k`` holds, False once it (or its spring) broke."""
+        intact = True
+        if ti.static(self.follows_springs):
+            intact = self.system.spring_alive[self.spring[k]] > 0
+        elif ti.static(self.breaks):
+            intact = self.pair_alive[k] > 0
+        return intact
+
+    @ti.func
+    def _tear(self):
+        """Pairs stretched past (1 + tear_at) l0 break for good; a pair (and its spring) has one writer."""
+        if ti.static(self.tears):
+            x = ti.static(self.system.x)
+            reach = ti.static(1.0 + self.tear_at)  # (a constructor parameter: fixed when the step compiles)
+            ti.loop_config(serialize=self.system.serial)
+            for k in range(self.count):
+                i, j = self.ends[k][0], self.ends[k][1]
+                limit = reach * self.rest_length[k]
+                if self._intact(k) and (x[j] - x[i]).norm_sqr() > limit * limit:
+                    if ti.static(self.follows_springs):
+                        self.system.spring_alive[self.spring[k]] = 0.0   # the spring breaks with it
+                    else:
+                        self.pair_alive[k] = 0
 
     @ti.func
     def _violation(self, k, length, limit, inequality):
@@ -212,6 +309,8 @@ class Distance(Constraint):
         d = x[j] - x[i]
         length2 = d.norm_sqr()
         active = w_sum > 0 and length2 > 1e-24
+        if ti.static(self.breaks):
+            active = active and self._intact(k)
         if ti.static(inequality):  # a slack pair costs no square root and moves nothing
             reach = limit * self.rest_length[k]
             active = active and length2 > reach * reach
@@ -241,7 +340,7 @@ class Distance(Constraint):
             length = d.norm()
             self.delta[k] = ti.Vector.zero(self.system.dtype, 3)
             self.active[k] = 0
-            if w_sum > 0 and length > 1e-12:
+            if w_sum > 0 and length > 1e-12 and self._intact(k):
                 c = self._violation(k, length, limit, inequality)
                 if c != 0:
                     self.delta[k] = c / (w_sum * length) * d
@@ -264,6 +363,11 @@ class Distance(Constraint):
     fused = True
 
     @ti.func
+    def start(self, dt):
+        """Pairs past ``tear_at`` break, on the state the step starts from."""
+        self._tear()
+
+    @ti.func
     def relax(self, dt):
         if ti.static(self.count > 0):
             limit, inequality = ti.static(self._limit())
@@ -281,7 +385,8 @@ class Distance(Constraint):
             limit, inequality = ti.static(self._limit())
             for k in range(self.count):
                 i, j = self.ends[k][0], self.ends[k][1]
-                ti.atomic_max(worst, ti.abs(self._violation(k, (x[j] - x[i]).norm(), limit, inequality)))
+                if self._intact(k):   # a broken pair violates nothing
+                    ti.atomic_max(worst, ti.abs(self._violation(k, (x[j] - x[i]).norm(), limit, inequality)))
         return worst
 
     def _limit(self) -> tuple[float, int]:

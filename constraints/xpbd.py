@@ -26,6 +26,11 @@ correction is applied in full, which averaging per particle breaks.
 The springs' own forces still act on constrained springs (stiffness
 ``ks + 1 / alpha`` in all, dampers as before): give a family a small ``ks``
 to let the compliance alone set its stiffness.
+
+``tear_at`` breaks a pair as in :mod:`constraints.distance` (measured in
+``start``, on the state; on springs the spring breaks too). A compliant pair
+stretches by ``alpha f``, so it tears under a force ``f = tear_at l0 / alpha``,
+what a spring of stiffness ``1 / alpha`` with the same ``tear_at`` would.
 """
 
 import math
@@ -38,7 +43,7 @@ from pydantic import Field, Strict, field_validator, model_validator
 from sandbox import register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
 
-from .distance import Distance, PairSelection
+from .distance import TEAR_AT_DOC, Distance, PairSelection
 
 __all__ = ["XPBD", "XPBDParams"]
 
@@ -60,6 +65,7 @@ class XPBDParams(PairSelection):
         description="compliance [m/N], the inverse stiffness (0: rigid): one number for every constrained "
                     "pair, or a mapping from spring family (structural, shear, bending, explicit) to its "
                     "compliance, which constrains those families only")
+    tear_at: Annotated[float, Strict(), Field(gt=0)] | None = Field(None, description=TEAR_AT_DOC)
 
     @field_validator("compliance", mode="before")
     @classmethod
@@ -101,8 +107,8 @@ class XPBD(Distance):
     uses_x_start = False
     methods = ("gauss_seidel",)
 
-    def __init__(self, compliance, springs=None, body=None, pairs=None):
-        params = XPBDParams(compliance=compliance, body=body, pairs=pairs,
+    def __init__(self, compliance, springs=None, body=None, pairs=None, tear_at=None):
+        params = XPBDParams(compliance=compliance, body=body, pairs=pairs, tear_at=tear_at,
                             **({} if springs is None else {"springs": springs}))
         if isinstance(params.compliance, dict):
             self.families, self.per_family = list(params.compliance), dict(params.compliance)
@@ -111,6 +117,7 @@ class XPBD(Distance):
             self.per_family = None
         self.alpha = params.compliance
         self.body, self.pairs, self.max_stretch = params.body, params.pairs, None
+        self.tear_at = params.tear_at
 
     def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
         super().bind(system, method, omega)  # selection, colouring, ends and rest lengths
@@ -152,7 +159,7 @@ class XPBD(Distance):
         w_sum = w[i] + w[j]
         d = x[j] - x[i]
         length2 = d.norm_sqr()
-        if w_sum > 0 and length2 > 1e-24:
+        if w_sum > 0 and length2 > 1e-24 and self._intact(k):
             inv_length = ti.rsqrt(length2)
             alpha = self.compliance[k] * inv_dt2
             dlambda = -(length2 * inv_length - self.rest_length[k] + alpha * self.lam[k]) / (w_sum + alpha)
@@ -167,7 +174,8 @@ class XPBD(Distance):
 
     @ti.func
     def start(self, dt):
-        """The multipliers start every step at 0."""
+        """Pairs past ``tear_at`` break (as in ``distance``); the multipliers start every step at 0."""
+        self._tear()
         if ti.static(self.count > 0):
             self.inv_dt2[None] = 1.0 / (dt * dt)
             ti.loop_config(serialize=self.system.serial)
@@ -194,5 +202,6 @@ class XPBD(Distance):
             for k in range(self.count):
                 i, j = self.ends[k][0], self.ends[k][1]
                 c = (x[j] - x[i]).norm() - self.rest_length[k]
-                ti.atomic_max(worst, ti.abs(c + self.compliance[k] * self.inv_dt2[None] * self.lam[k]))
+                if self._intact(k):
+                    ti.atomic_max(worst, ti.abs(c + self.compliance[k] * self.inv_dt2[None] * self.lam[k]))
         return worst

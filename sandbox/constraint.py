@@ -52,6 +52,8 @@ class Constraint:
        ``self.system``, ``self.method`` and ``self.omega``), allocate fields
        there, and add any :class:`~sandbox.forces.ForceTerm` (a repulsion
        force) to ``system.force_terms`` so every acceleration evaluation sees it.
+       Optionally, ``reset()`` puts back what a run changed in the constraint's own fields (pairs
+       that tore); the simulation's ``reset`` calls it.
     5. Write the parts of a step either as ``ti.func`` methods (fast: set
        ``fused = True``; the simulation compiles them into its one kernel
        per step or frame, and the Python-level methods below come for free):
@@ -106,6 +108,9 @@ class Constraint:
 
     def bind(self, system, method: str = "gauss_seidel", omega: float = 1.0) -> None:
         self.system, self.method, self.omega = system, method, float(omega)
+
+    def reset(self) -> None:
+        """Back to the scene's start (``Simulation.reset``); nothing by default."""
 
     # -- the fused parts (ti.funcs; the defaults do nothing) ------------------------
 
@@ -224,6 +229,11 @@ class ConstraintSolver:
                 raise ValueError(f"constraint '{type(constraint).name or type(constraint).__name__}' offers "
                                  f"only {' and '.join(offered)} relaxation, not {self.method}")
             constraint.bind(system, self.method, self.omega)
+
+    def reset(self) -> None:
+        """Every constraint back to the scene's start (torn pairs mended)."""
+        for constraint in self.constraints:
+            constraint.reset()
 
     @property
     def iterations_used(self) -> int:

@@ -288,7 +288,8 @@ class Simulation:
     def reset(self) -> None:
         """Back to the scene's initial state and time 0; the integrator is kept."""
         self._check_alive()
-        self.system.reset()
+        self.system.reset()   # (mends torn springs)
+        self.solver.reset()   # (and torn constraint pairs)
         self.steps = 0
         self.diverged = None
         self.integrator.reset()

@@ -60,6 +60,9 @@ class ParticleSystem(SpringForces):
             ``rest_length``, ``ks``, ``kd`` are views of its members. ``k_scale`` is
             ``1 / l0`` for the strain model and 1 for hooke.
         gravity, drag: runtime parameters (assigning them takes effect at the next step).
+        tearing, spring_alive: True when springs can break; then ``spring_alive`` is 1 for an intact
+            spring, 0 for a broken one, by global spring index (else it has one element).
+            ``enable_tearing()``, called in a constraint's ``bind``, turns tearing on.
         time: simulated time [s].
         serial: True where light per-particle loops run serially (small systems on the CPU);
             put ``ti.loop_config(serialize=system.serial)`` before a particle loop.
@@ -132,18 +135,33 @@ class ParticleSystem(SpringForces):
         self.adj_start = ti.field(ti.i32, n + 1)
         self.adj = ti.field(ti.i32, max(2 * self.n_csr_springs, 1))
         self._scales = (1.0, 1.0)
-        # tearing: 1 for an intact spring, 0 for a broken one, by global spring index; each spring's
-        # breaking length squared; and where each force-path spring finds its index (only if a spring tears)
         tear_at = arrays.tear_at if arrays.tear_at is not None else np.full(self.n_springs, np.inf)
-        #: True if some spring has a ``tear_at`` (the force passes then check and skip broken springs)
+        #: True if some spring has a ``tear_at`` or a constraint breaks springs (see :meth:`enable_tearing`):
+        #: the force passes then check and skip broken springs
         self.tearing = bool(np.isfinite(tear_at).any())
         self._tear_at = tear_at
+        self._allocate_tearing()
+        runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
+
+    def _allocate_tearing(self) -> None:
+        # 1 for an intact spring, 0 for a broken one, by global spring index; each spring's breaking
+        # length squared; and where each force-path spring finds its index (one element each unless tearing)
         t = self.n_springs if self.tearing else 1
-        self.spring_alive = ti.field(fp, max(t, 1))
-        self._break_length2 = ti.field(fp, max(t, 1))
+        self.spring_alive = ti.field(self.dtype, max(t, 1))
+        self._break_length2 = ti.field(self.dtype, max(t, 1))
         self._grid_id = ti.field(ti.i32, (self.n if self.tearing and self.grids else 1, len(GRID_OFFSETS) // 2))
         self._csr_id = ti.field(ti.i32, max(self.n_csr_springs, 1) if self.tearing else 1)
-        runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
+
+    def enable_tearing(self) -> None:
+        """Give every spring a broken flag, for a constraint that breaks the springs it holds (a
+        ``distance`` constraint's ``tear_at``): call it in ``bind``, before a step compiles. The force
+        passes then skip a broken spring and the drawn mesh splits along it, as for a spring's own
+        ``tear_at``; springs without one never break in the force pass."""
+        if self.tearing:
+            return
+        self.tearing = True
+        self._allocate_tearing()   # (the one-element placeholders stay, unused)
+        runtime.write(lambda: self._upload_tearing(STATE | TOPOLOGY))
 
     # -- runtime parameters -----------------------------------------------------
 

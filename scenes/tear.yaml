@@ -10,7 +10,10 @@
 #
 # Try: tear_at: 1.0 on the shear and bending families (the tear frays
 # diagonally); --integrator backward_euler --dt 5e-3 (implicit steps through
-# the snap of each break).
+# the snap of each break); `constraints: [{type: distance, tear_at: 0.4}]` with
+# `relaxation: {method: jacobi}` (an inextensible cloth: the constraint holds
+# every spring at its length, breaks it past 40 % and the same springs go;
+# with gauss_seidel the stretch piles up where the passes start and it frays).
 name: tear
 dt: 0.001
 integrator: symplectic_euler

@@ -1,4 +1,5 @@
-"""Backward Euler, BDF2, tearing and self-collision on Taichi's Vulkan backend (lavapipe without a GPU).
+"""Backward Euler, BDF2, tearing (springs and distance constraints) and self-collision on Taichi's
+Vulkan backend (lavapipe without a GPU).
 
 There the step's loops run in parallel, so the implicit methods drive their CG loop from Python
 and the tearing and contact passes run as parallel loops. Switching arch resets Taichi, so this
@@ -44,3 +45,17 @@ def test_the_heap_keeps_its_thickness_on_vulkan():
         closest = min(closest, float(np.linalg.norm(x[:, None] - x[None], axis=-1)[~joined].min()))
     assert x[:, 1].max() < 0.3   # coming down, folding
     assert 0.04 - 2e-4 < closest <= 0.0404
+
+
+@pytest.mark.parametrize("method", ["gauss_seidel", "jacobi"])
+def test_a_distance_constraint_tears_at_its_strain_on_vulkan(method):
+    from test_tearing import BREAKS, DT, pulled_chain, run_to_break
+
+    sim = sandbox.Simulation(pulled_chain(method, "springs"), arch="vulkan")
+    assert not sim.system.serial   # the tearing loop and the passes run as parallel loops
+    pairs, expected, _ = BREAKS[method]
+    start, before, after = run_to_break(sim, expected)
+    assert sim.solver.constraints[0].broken_pairs().tolist() == pairs
+    assert sim.system.broken_springs().tolist() == [0, 1][:len(pairs)]
+    assert expected < start <= expected + DT + 1e-9
+    assert after == pytest.approx(before, abs=1e-4)   # f32: a velocity to about 4 eps |x| / dt
