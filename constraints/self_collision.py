@@ -14,10 +14,11 @@ Two kinds of contact, both between things that share no spring:
       x_p += w_p s n,    x_k -= b_k w_k s n
 
   (the PBD projection of ``|x_p - y| >= h``: it keeps the momentum, as the gradients sum to zero).
-  A triangle is skipped for ``p`` when ``p`` is a corner of it or shares a spring with one.
+  A triangle is skipped for ``p`` when ``p`` is on its cloth within two grid steps of a corner
+  (where the cloth's springs reach).
 
 Each particle keeps lists of its candidates: the particles and triangles within ``thickness +
-margin`` of it, found through two hashed grids of cells of that size (a counting sort; a
+margin`` of it, found through two hashed grids of cells twice that size (a counting sort; a
 triangle sits in every cell its bounding box overlaps, and is reported once, from the lowest
 cell where box and query overlap: Teschner et al. 2003), and, for each of its triangle
 corners, the contacts it takes part in as a corner (sorted, so the sums run in a fixed
@@ -120,7 +121,9 @@ class SelfCollision(Constraint):
         # and a particle off its layer a step has no friction and creeps down a slope
         super().bind(system, method, min(omega, 1.0))
         n, dtype = system.n, system.dtype
-        self.cell = self.thickness + self.margin
+        # cells twice the reach: the reach around a particle overlaps 2 x 2 x 2 of them (fewer
+        # cells to look in than 3 x 3 x 3 of the reach, which costs more while the cloth is sparse)
+        self.cell = 2 * (self.thickness + self.margin)
         self.buckets = 1 << max(int(np.ceil(np.log2(2 * n))), 4)   # a power of two >= 2 n
         self.cell_of = ti.Vector.field(3, ti.i32, n)    # each particle's cell at the last build
         self.bucket_count = ti.field(ti.i32, self.buckets)
@@ -164,6 +167,17 @@ class SelfCollision(Constraint):
         self.n_triangles = len(corners)
         t = max(self.n_triangles, 1)
         self.corners = ti.Vector.field(3, ti.i32, t)
+        # where each particle and triangle sits: (body, row, column) on its cloth grid (a
+        # triangle's lowest row and column), for the skip rule (see `_skips`)
+        place = np.full((n, 3), -1, np.int32)
+        for b in system.arrays.bodies:
+            local = np.arange(b.n)
+            nx = b.grid[0] if b.grid else b.n
+            place[b.particles] = np.stack([np.full(b.n, b.index), local // nx, local % nx], axis=1)
+        tri_place = np.stack([place[corners[:, 0], 0], place[corners, 1].min(axis=1), place[corners, 2].min(axis=1)],
+                             axis=1) if len(corners) else np.zeros((0, 3), np.int32)
+        self.place = ti.Vector.field(3, ti.i32, n)
+        self.tri_place = ti.Vector.field(3, ti.i32, t)
         self.box_low = ti.Vector.field(3, ti.i32, t)
         self.box_high = ti.Vector.field(3, ti.i32, t)
         self.box_min = ti.Vector.field(3, system.dtype, t)   # the bounding boxes themselves [m]
@@ -186,7 +200,7 @@ class SelfCollision(Constraint):
         self.face_value = ti.Vector.field(3, system.dtype, self.triangles.shape)
         self.face_weights = ti.Vector.field(3, system.dtype, self.triangles.shape)
         if self.n_triangles:
-            runtime.write(lambda: self._load_triangles(corners))
+            runtime.write(lambda: self._load_triangles(corners, place, tri_place.astype(np.int32)))
 
     @ti.kernel
     def _load(self, starts: ti.types.ndarray(), joined: ti.types.ndarray()):
@@ -196,9 +210,12 @@ class SelfCollision(Constraint):
             self.joined[e] = joined[e]
 
     @ti.kernel
-    def _load_triangles(self, corners: ti.types.ndarray()):
+    def _load_triangles(self, corners: ti.types.ndarray(), place: ti.types.ndarray(), tri_place: ti.types.ndarray()):
         for t in range(corners.shape[0]):
             self.corners[t] = ti.Vector([corners[t, 0], corners[t, 1], corners[t, 2]])
+            self.tri_place[t] = ti.Vector([tri_place[t, 0], tri_place[t, 1], tri_place[t, 2]])
+        for p in range(place.shape[0]):
+            self.place[p] = ti.Vector([place[p, 0], place[p, 1], place[p, 2]])
 
     # -- the grids ----------------------------------------------------------------------
 
@@ -216,18 +233,23 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _joined(self, p, q):
-        found = False
-        for e in range(self.joined_start[p], self.joined_start[p + 1]):
-            if self.joined[e] == q:
-                found = True
-        return found
+        """True when a spring joins ``p`` and ``q`` (a binary search of p's sorted list)."""
+        low, high = self.joined_start[p], self.joined_start[p + 1]
+        while low < high:
+            middle = (low + high) // 2
+            if self.joined[middle] < q:
+                low = middle + 1
+            else:
+                high = middle
+        return low < self.joined_start[p + 1] and self.joined[ti.min(low, self.joined.shape[0] - 1)] == q
 
     @ti.func
     def _skips(self, p, t):
-        """True when triangle ``t`` is not a contact of ``p``: a corner of it, or joined to one."""
-        k = self.corners[t]
-        return (p == k[0] or p == k[1] or p == k[2] or self._joined(p, k[0]) or self._joined(p, k[1])
-                or self._joined(p, k[2]))
+        """True when triangle ``t`` is not a contact of ``p``: ``p`` is on its cloth within two grid
+        steps of a corner (as far as a cloth's springs reach: a corner, and every particle joined
+        to one, is among them; a cloth folded tighter than that is held by its bending springs)."""
+        at, of = self.place[p], self.tri_place[t]
+        return at[0] == of[0] and of[1] - 2 <= at[1] <= of[1] + 3 and of[2] - 2 <= at[2] <= of[2] + 3
 
     @ti.func
     def start(self, dt):
@@ -315,11 +337,12 @@ class SelfCollision(Constraint):
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             if self._moved[None] > rebuild:
-                xp, home = x[p], self.cell_of[p]
+                xp = x[p]
+                query_low = ti.floor((xp - reach) / self.cell, ti.i32)
                 count, found = 0, 0
                 self.triangle_count[p] = 0
-                for o in ti.static(range(27)):
-                    c = home + ti.Vector([o // 9 - 1, o // 3 % 3 - 1, o % 3 - 1])
+                for o in ti.static(range(8)):
+                    c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
                     b = self._bucket(c)
                     for k in range(self.bucket_start[b], self.bucket_start[b + 1]):
                         q = self.sorted[k]
@@ -332,7 +355,6 @@ class SelfCollision(Constraint):
                                 else:
                                     ti.atomic_add(self.overflow[None], 1)
                     if ti.static(self.n_triangles > 0):
-                        query_low = ti.floor((xp - reach) / self.cell, ti.i32)
                         b = self._entry_bucket(c)
                         for e in range(self.entry_start[b], ti.min(self.entry_start[b + 1], self.entry_capacity)):
                             t = self.entry_triangle[e]
@@ -342,9 +364,8 @@ class SelfCollision(Constraint):
                             if (self.entry_cell[e] == c).all() and (ti.max(self.box_low[t], query_low) == c).all():
                                 outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
                                 if outside.norm_sqr() < reach * reach:
-                                    if not self._skips(p, t):
-                                        self._add_triangle(p, t, found, reach)
-                                        found = self.triangle_count[p]
+                                    self._add_triangle(p, t, found, reach)
+                                    found = self.triangle_count[p]
                 self.neighbour_count[p] = count
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=True)
@@ -361,11 +382,12 @@ class SelfCollision(Constraint):
         weights = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
         y = weights[0] * x[k[0]] + weights[1] * x[k[1]] + weights[2] * x[k[2]]
         if (x[p] - y).norm_sqr() < reach * reach:
-            if found < TRIANGLES:
-                self.triangles[p, found] = t
-                self.triangle_count[p] = found + 1
-            else:
-                ti.atomic_add(self.overflow[None], 1)
+            if not self._skips(p, t):
+                if found < TRIANGLES:
+                    self.triangles[p, found] = t
+                    self.triangle_count[p] = found + 1
+                else:
+                    ti.atomic_add(self.overflow[None], 1)
 
     @ti.func
     def _gather_corners(self, rebuild: ti.template()):
