@@ -129,11 +129,15 @@ class SelfCollision(Constraint):
         self.bucket_count = ti.field(ti.i32, self.buckets)
         self.bucket_start = ti.field(ti.i32, self.buckets + 1)
         self.sorted = ti.field(ti.i32, n)                # particles by bucket
+        self.sorted_key = ti.field(ti.i64, n)            # and the key of each one's cell (`_key`)
         self.dx = ti.Vector.field(3, dtype, n)
         #: each particle's normal push in the step so far [m] (friction's bound)
         self.pushed = ti.field(dtype, n)
         self.neighbours = ti.field(ti.i32, (n, NEIGHBOURS))
         self.neighbour_count = ti.field(ti.i32, n)
+        #: the particles with a candidate contact (index order), and how many there are
+        self.active = ti.field(ti.i32, n)
+        self.active_count = ti.field(ti.i32, ())
         #: candidates that did not fit in a particle's lists, summed over the run
         self.overflow = ti.field(ti.i32, ())
         #: the positions at the last build of the lists, the largest move since [m^2], and the builds so far
@@ -143,6 +147,7 @@ class SelfCollision(Constraint):
         runtime.write(lambda: self.x_built.fill(1e30))   # the first step builds
         self._bind_joined(system)
         self._bind_triangles(system)
+        self._bind_near(system)
 
     def _bind_joined(self, system) -> None:
         # the particles each one shares a spring with (CSR): those pairs are never in contact
@@ -157,6 +162,45 @@ class SelfCollision(Constraint):
         starts, joined = np.cumsum(starts).astype(np.int32), other[order].astype(np.int32)
         runtime.write(lambda: self._load(starts, joined if len(joined) else np.zeros(1, np.int32)))
 
+    def _bind_near(self, system) -> None:
+        # each cloth particle's partners within two grid steps that no spring joins (CSR): the
+        # particle-particle contacts that the triangle contacts do not cover (see `_skips`)
+        n, place, ends = system.n, self._place, system.arrays.springs.astype(np.int64)
+        owner, other = [], []
+        for b in system.arrays.bodies:
+            if b.grid is None:
+                continue
+            nx, ny = b.grid
+            rows, cols = np.divmod(np.arange(b.n), nx)
+            for dr, dc in ((dr, dc) for dr in range(-2, 3) for dc in range(-2, 3) if dr or dc):
+                ok = (rows + dr >= 0) & (rows + dr < ny) & (cols + dc >= 0) & (cols + dc < nx)
+                owner.append(b.first_particle + np.flatnonzero(ok))
+                other.append(b.first_particle + (rows + dr)[ok] * nx + (cols + dc)[ok])
+        owner = np.concatenate(owner) if owner else np.zeros(0, np.int64)
+        other = np.concatenate(other) if other else np.zeros(0, np.int64)
+        springs = ends.min(axis=1) * n + ends.max(axis=1) if len(ends) else np.zeros(0, np.int64)
+        keep = ~np.isin(np.minimum(owner, other) * n + np.maximum(owner, other), springs)
+        owner, other = owner[keep], other[keep]
+        order = np.lexsort((other, owner))
+        starts = np.zeros(n + 1, np.int64)
+        np.add.at(starts, owner + 1, 1)
+        self.near_start = ti.field(ti.i32, n + 1)
+        self.near = ti.field(ti.i32, max(len(other), 1))
+        starts, near = np.cumsum(starts).astype(np.int32), other[order].astype(np.int32)
+        runtime.write(lambda: self._load_near(starts, near if len(near) else np.zeros(1, np.int32)))
+        #: whether some particle is on no cloth (a particles body): only pairs with one go through the grid
+        self.loose = ti.field(ti.i32, n)
+        self.has_loose = bool((place[:, 1] < 0).any())
+        loose = (place[:, 1] < 0).astype(np.int32)
+        runtime.write(lambda: self.loose.from_numpy(loose))
+
+    @ti.kernel
+    def _load_near(self, starts: ti.types.ndarray(), near: ti.types.ndarray()):
+        for p in range(self.system.n + 1):
+            self.near_start[p] = starts[p]
+        for e in range(near.shape[0]):
+            self.near[e] = near[e]
+
     def _bind_triangles(self, system) -> None:
         # the cloth's triangles, their hashed grid (a triangle in each cell its box overlaps; room
         # for twice as many cells as at the start, the rest count as overflow), each
@@ -169,11 +213,14 @@ class SelfCollision(Constraint):
         self.corners = ti.Vector.field(3, ti.i32, t)
         # where each particle and triangle sits: (body, row, column) on its cloth grid (a
         # triangle's lowest row and column), for the skip rule (see `_skips`)
-        place = np.full((n, 3), -1, np.int32)
+        place = np.full((n, 3), -1, np.int32)   # (body, -1, -1) on a particles body
         for b in system.arrays.bodies:
             local = np.arange(b.n)
             nx = b.grid[0] if b.grid else b.n
             place[b.particles] = np.stack([np.full(b.n, b.index), local // nx, local % nx], axis=1)
+            if b.grid is None:
+                place[b.particles, 1:] = -1
+        self._place = place
         tri_place = np.stack([place[corners[:, 0], 0], place[corners, 1].min(axis=1), place[corners, 2].min(axis=1)],
                              axis=1) if len(corners) else np.zeros((0, 3), np.int32)
         self.place = ti.Vector.field(3, ti.i32, n)
@@ -184,13 +231,19 @@ class SelfCollision(Constraint):
         self.box_max = ti.Vector.field(3, system.dtype, t)
         # room for twice the cells the boxes overlap at the start, and at least 8 a triangle
         x0 = system.arrays.positions[corners] if len(corners) else np.zeros((1, 3, 3))
-        cells = np.floor(x0.max(axis=1) / self.cell) - np.floor(x0.min(axis=1) / self.cell) + 1
+        # cells for triangles: twice the reach, or the largest box of a triangle at the start if
+        # larger (a thin thickness on a coarse cloth), so a box overlaps at most 2 x 2 x 2 of them
+        extent = float((x0.max(axis=1) - x0.min(axis=1)).max()) if len(corners) else 0.0
+        self.tri_cell = max(self.cell, extent)
+        cells = np.floor(x0.max(axis=1) / self.tri_cell) - np.floor(x0.min(axis=1) / self.tri_cell) + 1
         self.entry_capacity = int(max(2 * cells.prod(axis=1).sum(), 8 * t))
-        self.entry_buckets = 1 << max(int(np.ceil(np.log2(self.entry_capacity))), 4)
+        self.entry_buckets = 1 << max(int(np.ceil(np.log2(self.entry_capacity / 2))), 4)   # a bucket an entry
         self.entry_count = ti.field(ti.i32, self.entry_buckets)
         self.entry_start = ti.field(ti.i32, self.entry_buckets + 1)
-        self.entry_triangle = ti.field(ti.i32, self.entry_capacity)
-        self.entry_cell = ti.Vector.field(3, ti.i32, self.entry_capacity)
+        #: an entry: the key of its cell (`_key`), and 8 t + bit a set where the cell is the lowest
+        #: of the box along axis a (what reports a triangle once, see `_gather`)
+        self.entry_key = ti.field(ti.i64, self.entry_capacity)
+        self.entry_code = ti.field(ti.i32, self.entry_capacity)
         self.triangles = ti.field(ti.i32, (n, TRIANGLES if self.n_triangles else 1))
         self.triangle_count = ti.field(ti.i32, n)
         #: p's contacts as a corner: (point * TRIANGLES + slot in its list) * 4 + corner
@@ -199,6 +252,8 @@ class SelfCollision(Constraint):
         #: each particle-triangle contact's push or friction, and its barycentric weights (zero: not touching)
         self.face_value = ti.Vector.field(3, system.dtype, self.triangles.shape)
         self.face_weights = ti.Vector.field(3, system.dtype, self.triangles.shape)
+        self.face_near = ti.field(ti.i32, self.triangles.shape)   # within margin / 4 of touching at the first pass
+        self.passes = ti.field(ti.i32, ())                         # relaxation passes so far in the step
         if self.n_triangles:
             runtime.write(lambda: self._load_triangles(corners, place, tri_place.astype(np.int32)))
 
@@ -226,6 +281,12 @@ class SelfCollision(Constraint):
     @ti.func
     def _entry_bucket(self, c):
         return self._hash(c) & (self.entry_buckets - 1)
+
+    @ti.func
+    def _key(self, c):
+        # a cell's three coordinates in one integer (21 bits each: cells of 1 cm reach 10 km)
+        k = ti.cast(c & 0x1FFFFF, ti.i64)
+        return (k[0] << 42) | (k[1] << 21) | k[2]
 
     @ti.func
     def _hash(self, c):
@@ -261,12 +322,15 @@ class SelfCollision(Constraint):
         for p in range(s.n):
             ti.atomic_max(self._moved[None], (s.x[p] - self.x_built[p]).norm_sqr())
             self.pushed[p] = 0.0
+            if p == 0:
+                self.passes[None] = 0
         rebuild = ti.static((0.25 * self.margin) ** 2)
         # (the condition sits inside each loop: a loop under an `if` would not run in parallel)
-        ti.loop_config(serialize=s.serial)
-        for b in range(self.buckets):
-            if self._moved[None] > rebuild:
-                self.bucket_count[b] = 0
+        if ti.static(self.has_loose):
+            ti.loop_config(serialize=s.serial)
+            for b in range(self.buckets):
+                if self._moved[None] > rebuild:
+                    self.bucket_count[b] = 0
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=s.serial)
             for b in range(self.entry_buckets):
@@ -275,10 +339,11 @@ class SelfCollision(Constraint):
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
             if self._moved[None] > rebuild:
-                c = ti.floor(s.x[p] / self.cell, ti.i32)
-                self.cell_of[p] = c
                 self.x_built[p] = s.x[p]
-                ti.atomic_add(self.bucket_count[self._bucket(c)], 1)
+                if ti.static(self.has_loose):
+                    c = ti.floor(s.x[p] / self.cell, ti.i32)
+                    self.cell_of[p] = c
+                    ti.atomic_add(self.bucket_count[self._bucket(c)], 1)
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=s.serial)
             for t in range(self.n_triangles):
@@ -286,8 +351,13 @@ class SelfCollision(Constraint):
                     k = self.corners[t]
                     a, b, c = s.x[k[0]], s.x[k[1]], s.x[k[2]]
                     self.box_min[t], self.box_max[t] = ti.min(a, b, c), ti.max(a, b, c)
-                    low = ti.floor(self.box_min[t] / self.cell, ti.i32)
-                    high = ti.floor(self.box_max[t] / self.cell, ti.i32)
+                    # (a box over more than 4 cells along an axis, a triangle torn and stretched
+                    # to twice its size, is cut there: `overflow` counts it)
+                    low = ti.floor(self.box_min[t] / self.tri_cell, ti.i32)
+                    high = ti.floor(self.box_max[t] / self.tri_cell, ti.i32)
+                    if (high - low > 3).any():
+                        ti.atomic_add(self.overflow[None], 1)
+                        high = ti.min(high, low + 3)
                     self.box_low[t], self.box_high[t] = low, high
                     for i, j, l in ti.ndrange((low[0], high[0] + 1), (low[1], high[1] + 1), (low[2], high[2] + 1)):
                         ti.atomic_add(self.entry_count[self._entry_bucket(ti.Vector([i, j, l]))], 1)
@@ -295,11 +365,13 @@ class SelfCollision(Constraint):
         ti.loop_config(serialize=True)
         for _ in range(1):
             if self._moved[None] > rebuild:
-                self._prefix(self.bucket_count, self.bucket_start, self.buckets)
-                for p in range(s.n):
-                    b = self._bucket(self.cell_of[p])
-                    self.sorted[self.bucket_start[b] + self.bucket_count[b]] = p
-                    self.bucket_count[b] += 1
+                if ti.static(self.has_loose):
+                    self._prefix(self.bucket_count, self.bucket_start, self.buckets)
+                    for p in range(s.n):
+                        b = self._bucket(self.cell_of[p])
+                        self.sorted[self.bucket_start[b] + self.bucket_count[b]] = p
+                        self.sorted_key[self.bucket_start[b] + self.bucket_count[b]] = self._key(self.cell_of[p])
+                        self.bucket_count[b] += 1
                 if ti.static(self.n_triangles > 0):
                     self._prefix(self.entry_count, self.entry_start, self.entry_buckets)
                     for t in range(self.n_triangles):
@@ -311,11 +383,23 @@ class SelfCollision(Constraint):
                             e = self.entry_start[b] + self.entry_count[b]
                             self.entry_count[b] += 1
                             if e < self.entry_capacity:
-                                self.entry_triangle[e], self.entry_cell[e] = t, c
+                                lowest = ti.cast(c == low, ti.i32)
+                                self.entry_key[e] = self._key(c)
+                                self.entry_code[e] = 8 * t + lowest[0] + 2 * lowest[1] + 4 * lowest[2]
                 self.builds[None] += 1
         self._gather(rebuild)
         if ti.static(self.n_triangles > 0):
             self._gather_corners(rebuild)
+        # the particles with a candidate contact, in index order: the passes look at these alone
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            if self._moved[None] > rebuild:
+                count = 0
+                for p in range(s.n):
+                    if self.neighbour_count[p] + self.triangle_count[p] + self.corner_count[p] > 0:
+                        self.active[count] = p
+                        count += 1
+                self.active_count[None] = count
 
     @ti.func
     def _prefix(self, count: ti.template(), start: ti.template(), buckets: ti.template()):
@@ -339,33 +423,44 @@ class SelfCollision(Constraint):
             if self._moved[None] > rebuild:
                 xp = x[p]
                 query_low = ti.floor((xp - reach) / self.cell, ti.i32)
+                tri_low = ti.floor((xp - reach) / self.tri_cell, ti.i32)
                 count, found = 0, 0
                 self.triangle_count[p] = 0
+                for i in range(self.near_start[p], self.near_start[p + 1]):   # partners on p's cloth
+                    q = self.near[i]
+                    if (x[q] - xp).norm_sqr() < reach * reach:
+                        count = self._add_neighbour(p, q, count)
                 for o in ti.static(range(8)):
-                    c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
-                    b = self._bucket(c)
-                    for k in range(self.bucket_start[b], self.bucket_start[b + 1]):
-                        q = self.sorted[k]
-                        # (a bucket holds every cell hashed to it: only the particles of cell c count)
-                        if q != p and (self.cell_of[q] == c).all():
-                            if (x[q] - xp).norm_sqr() < reach * reach and not self._joined(p, q):
-                                if count < NEIGHBOURS:
-                                    self.neighbours[p, count] = q
-                                    count += 1
-                                else:
-                                    ti.atomic_add(self.overflow[None], 1)
+                    if ti.static(self.has_loose):   # pairs with a particle on no cloth
+                        c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
+                        key = self._key(c)
+                        b = self._bucket(c)
+                        for k in range(self.bucket_start[b], self.bucket_start[b + 1]):
+                            q = self.sorted[k]
+                            # (a bucket holds every cell hashed to it: only the particles of cell c count)
+                            if q != p and self.sorted_key[k] == key and self.loose[p] + self.loose[q] > 0:
+                                if (x[q] - xp).norm_sqr() < reach * reach:
+                                    if not self._joined(p, q):
+                                        count = self._add_neighbour(p, q, count)
                     if ti.static(self.n_triangles > 0):
+                        c = tri_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
+                        key = self._key(c)
                         b = self._entry_bucket(c)
+                        # once per triangle: from the lowest cell shared by its box and the query
+                        # (c = max(box low, query low): along an axis where c is above the query's
+                        # lowest cell, c must be the box's lowest)
+                        upper = ti.static((o // 4) + 2 * (o // 2 % 2) + 4 * (o % 2))
                         for e in range(self.entry_start[b], ti.min(self.entry_start[b + 1], self.entry_capacity)):
-                            t = self.entry_triangle[e]
-                            # once per triangle: from the lowest cell shared by its box and the query;
-                            # only a box within reach can hold a point within reach
+                            code = self.entry_code[e]
                             # (nested ifs: `and` does not short-circuit in a kernel)
-                            if (self.entry_cell[e] == c).all() and (ti.max(self.box_low[t], query_low) == c).all():
-                                outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
-                                if outside.norm_sqr() < reach * reach:
-                                    self._add_triangle(p, t, found, reach)
-                                    found = self.triangle_count[p]
+                            if self.entry_key[e] == key and code & upper == upper:
+                                t = code >> 3
+                                if not self._skips(p, t):
+                                    # only a box within reach can hold a point within reach
+                                    outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
+                                    if outside.norm_sqr() < reach * reach:
+                                        self._add_triangle(p, t, found, reach)
+                                        found = self.triangle_count[p]
                 self.neighbour_count[p] = count
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=True)
@@ -376,18 +471,26 @@ class SelfCollision(Constraint):
                         self.overflow[None] += spill
 
     @ti.func
+    def _add_neighbour(self, p, q, count):
+        if count < NEIGHBOURS:
+            self.neighbours[p, count] = q
+            count += 1
+        else:
+            ti.atomic_add(self.overflow[None], 1)
+        return count
+
+    @ti.func
     def _add_triangle(self, p, t, found, reach):
         x = ti.static(self.system.x)
         k = self.corners[t]
         weights = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
         y = weights[0] * x[k[0]] + weights[1] * x[k[1]] + weights[2] * x[k[2]]
         if (x[p] - y).norm_sqr() < reach * reach:
-            if not self._skips(p, t):
-                if found < TRIANGLES:
-                    self.triangles[p, found] = t
-                    self.triangle_count[p] = found + 1
-                else:
-                    ti.atomic_add(self.overflow[None], 1)
+            if found < TRIANGLES:
+                self.triangles[p, found] = t
+                self.triangle_count[p] = found + 1
+            else:
+                ti.atomic_add(self.overflow[None], 1)
 
     @ti.func
     def _gather_corners(self, rebuild: ti.template()):
@@ -443,25 +546,33 @@ class SelfCollision(Constraint):
         """Each particle-triangle contact once, into ``face_value`` (``s n`` for the push, mode 0;
         ``(u - (u.n) n) / (w_p + sum b^2 w)`` for friction, mode 1, with ``u`` the point's sliding
         over the step relative to the triangle's) and ``face_weights`` (the barycentric ``b``;
-        zero for a contact not touching)."""
+        zero for a contact not touching). The first pass of a step looks at every candidate and
+        marks those within ``margin / 4`` of touching; the other passes and friction look at
+        those alone (a pass moves a particle far less; the next step looks at all again)."""
         s = self.system
         x = ti.static(s.x)
         slack = ti.static(self.thickness * (0.02 if mode == 1 else 0.0))
+        first = self.passes[None] == 0 and ti.static(mode == 0)
         ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
+        for i in range(self.active_count[None]):
+            p = self.active[i]
             for slot in range(self.triangle_count[p]):
-                k, b, normal, depth, inverse = self._face(p, slot, x)
-                value = ti.Vector.zero(s.dtype, 3)
-                if depth + slack > 0 and inverse > 0:
-                    if ti.static(mode == 0):
-                        value = inverse * depth * normal
+                if first or self.face_near[p, slot]:
+                    k, b, normal, depth, inverse = self._face(p, slot, x)
+                    if first:
+                        self.face_near[p, slot] = ti.cast(depth > -0.25 * self.margin, ti.i32)
+                    value = ti.Vector.zero(s.dtype, 3)
+                    if depth + slack > 0 and inverse > 0:
+                        if ti.static(mode == 0):
+                            value = inverse * depth * normal
+                        else:
+                            u = (x[p] - x_start[p]) - (b[0] * (x[k[0]] - x_start[k[0]])
+                                                       + b[1] * (x[k[1]] - x_start[k[1]])
+                                                       + b[2] * (x[k[2]] - x_start[k[2]]))
+                            value = inverse * (u - u.dot(normal) * normal)
                     else:
-                        u = (x[p] - x_start[p]) - (b[0] * (x[k[0]] - x_start[k[0]]) + b[1] * (x[k[1]] - x_start[k[1]])
-                                                   + b[2] * (x[k[2]] - x_start[k[2]]))
-                        value = inverse * (u - u.dot(normal) * normal)
-                else:
-                    b = ti.Vector.zero(s.dtype, 3)
-                self.face_value[p, slot], self.face_weights[p, slot] = value, b
+                        b = ti.Vector.zero(s.dtype, 3)
+                    self.face_value[p, slot], self.face_weights[p, slot] = value, b
 
     @ti.func
     def _contacts(self, p, mode: ti.template(), x_start):
@@ -520,12 +631,16 @@ class SelfCollision(Constraint):
         if ti.static(self.n_triangles > 0):
             self._faces(0, s.x)
         ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
+        for i in range(self.active_count[None]):
+            p = self.active[i]
             self.dx[p] = self.omega * self._contacts(p, 0, s.x)
         ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
+        for i in range(self.active_count[None]):
+            p = self.active[i]
             s.x[p] += self.dx[p]
             self.pushed[p] += self.dx[p].norm()
+            if i == 0:
+                self.passes[None] += 1
 
     @ti.func
     def finish(self, dt, x_start: ti.template()):
@@ -535,13 +650,15 @@ class SelfCollision(Constraint):
             if ti.static(self.n_triangles > 0):
                 self._faces(1, x_start)
             ti.loop_config(serialize=s.serial)
-            for p in range(s.n):
+            for i in range(self.active_count[None]):
+                p = self.active[i]
                 stick = self._contacts(p, 1, x_start)
                 bound = self.friction * self.pushed[p]
                 size = stick.norm()
                 self.dx[p] = stick * (bound / size if size > bound else 1.0)
             ti.loop_config(serialize=s.serial)
-            for p in range(s.n):
+            for i in range(self.active_count[None]):
+                p = self.active[i]
                 s.x[p] += self.dx[p]
 
     @ti.func
