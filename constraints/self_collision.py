@@ -294,15 +294,13 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _joined(self, p, q):
-        """True when a spring joins ``p`` and ``q`` (a binary search of p's sorted list)."""
-        low, high = self.joined_start[p], self.joined_start[p + 1]
-        while low < high:
-            middle = (low + high) // 2
-            if self.joined[middle] < q:
-                low = middle + 1
-            else:
-                high = middle
-        return low < self.joined_start[p + 1] and self.joined[ti.min(low, self.joined.shape[0] - 1)] == q
+        """True when a spring joins ``p`` and ``q``."""
+        # (a sum, not `found = True`: on Vulkan a variable assigned in a loop can lose the
+        # value, taichi-dev/taichi#8432; `+=` keeps it)
+        hits = 0
+        for e in range(self.joined_start[p], self.joined_start[p + 1]):
+            hits += ti.cast(self.joined[e] == q, ti.i32)
+        return hits > 0
 
     @ti.func
     def _skips(self, p, t):
@@ -310,7 +308,8 @@ class SelfCollision(Constraint):
         steps of a corner (as far as a cloth's springs reach: a corner, and every particle joined
         to one, is among them; a cloth folded tighter than that is held by its bending springs)."""
         at, of = self.place[p], self.tri_place[t]
-        return at[0] == of[0] and of[1] - 2 <= at[1] <= of[1] + 3 and of[2] - 2 <= at[2] <= of[2] + 3
+        near = ti.abs(2 * (at[1:] - of[1:]) - 1) <= 5   # (rows and columns from 2 below to 3 above)
+        return at[0] == of[0] and near.all()
 
     @ti.func
     def start(self, dt):
@@ -341,9 +340,7 @@ class SelfCollision(Constraint):
             if self._moved[None] > rebuild:
                 self.x_built[p] = s.x[p]
                 if ti.static(self.has_loose):
-                    c = ti.floor(s.x[p] / self.cell, ti.i32)
-                    self.cell_of[p] = c
-                    ti.atomic_add(self.bucket_count[self._bucket(c)], 1)
+                    self.cell_of[p] = ti.floor(s.x[p] / self.cell, ti.i32)
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=s.serial)
             for t in range(self.n_triangles):
@@ -359,13 +356,13 @@ class SelfCollision(Constraint):
                         ti.atomic_add(self.overflow[None], 1)
                         high = ti.min(high, low + 3)
                     self.box_low[t], self.box_high[t] = low, high
-                    for i, j, l in ti.ndrange((low[0], high[0] + 1), (low[1], high[1] + 1), (low[2], high[2] + 1)):
-                        ti.atomic_add(self.entry_count[self._entry_bucket(ti.Vector([i, j, l]))], 1)
         # counting sorts of the particles and the triangles into their buckets (serial fill: a fixed order)
         ti.loop_config(serialize=True)
         for _ in range(1):
             if self._moved[None] > rebuild:
                 if ti.static(self.has_loose):
+                    for p in range(s.n):
+                        self.bucket_count[self._bucket(self.cell_of[p])] += 1
                     self._prefix(self.bucket_count, self.bucket_start, self.buckets)
                     for p in range(s.n):
                         b = self._bucket(self.cell_of[p])
@@ -373,12 +370,17 @@ class SelfCollision(Constraint):
                         self.sorted_key[self.bucket_start[b] + self.bucket_count[b]] = self._key(self.cell_of[p])
                         self.bucket_count[b] += 1
                 if ti.static(self.n_triangles > 0):
+                    # (counted here, not with atomics in a parallel loop: on Vulkan those lost counts)
+                    for t in range(self.n_triangles):
+                        low, size = self.box_low[t], self.box_high[t] - self.box_low[t] + 1
+                        for i in range(size[0] * size[1] * size[2]):
+                            self.entry_count[self._entry_bucket(self._box_cell(low, size, i))] += 1
                     self._prefix(self.entry_count, self.entry_start, self.entry_buckets)
                     for t in range(self.n_triangles):
                         low, high = self.box_low[t], self.box_high[t]
-                        for i, j, l in ti.ndrange((low[0], high[0] + 1), (low[1], high[1] + 1),
-                                                  (low[2], high[2] + 1)):
-                            c = ti.Vector([i, j, l])
+                        size = high - low + 1
+                        for i in range(size[0] * size[1] * size[2]):
+                            c = self._box_cell(low, size, i)
                             b = self._entry_bucket(c)
                             e = self.entry_start[b] + self.entry_count[b]
                             self.entry_count[b] += 1
@@ -400,6 +402,11 @@ class SelfCollision(Constraint):
                         self.active[count] = p
                         count += 1
                 self.active_count[None] = count
+
+    @ti.func
+    def _box_cell(self, low, size, i):
+        # the i-th cell of a box, in x-major order
+        return low + ti.Vector([i // (size[1] * size[2]), i // size[2] % size[1], i % size[2]])
 
     @ti.func
     def _prefix(self, count: ti.template(), start: ti.template(), buckets: ti.template()):
@@ -425,11 +432,10 @@ class SelfCollision(Constraint):
                 query_low = ti.floor((xp - reach) / self.cell, ti.i32)
                 tri_low = ti.floor((xp - reach) / self.tri_cell, ti.i32)
                 count, found = 0, 0
-                self.triangle_count[p] = 0
                 for i in range(self.near_start[p], self.near_start[p + 1]):   # partners on p's cloth
                     q = self.near[i]
                     if (x[q] - xp).norm_sqr() < reach * reach:
-                        count = self._add_neighbour(p, q, count)
+                        count += self._add_neighbour(p, q, count)
                 for o in ti.static(range(8)):
                     if ti.static(self.has_loose):   # pairs with a particle on no cloth
                         c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
@@ -441,7 +447,7 @@ class SelfCollision(Constraint):
                             if q != p and self.sorted_key[k] == key and self.loose[p] + self.loose[q] > 0:
                                 if (x[q] - xp).norm_sqr() < reach * reach:
                                     if not self._joined(p, q):
-                                        count = self._add_neighbour(p, q, count)
+                                        count += self._add_neighbour(p, q, count)
                     if ti.static(self.n_triangles > 0):
                         c = tri_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
                         key = self._key(c)
@@ -459,9 +465,14 @@ class SelfCollision(Constraint):
                                     # only a box within reach can hold a point within reach
                                     outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
                                     if outside.norm_sqr() < reach * reach:
-                                        self._add_triangle(p, t, found, reach)
-                                        found = self.triangle_count[p]
-                self.neighbour_count[p] = count
+                                        if self._within(p, t, reach):
+                                            if found < TRIANGLES:
+                                                self.triangles[p, found] = t
+                                            found += 1
+                self.neighbour_count[p] = ti.min(count, NEIGHBOURS)
+                self.triangle_count[p] = ti.min(found, TRIANGLES)
+                if count > NEIGHBOURS or found > TRIANGLES:   # (one atomic a particle, after its loops)
+                    ti.atomic_add(self.overflow[None], ti.max(count - NEIGHBOURS, 0) + ti.max(found - TRIANGLES, 0))
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=True)
             for _ in range(1):   # entries beyond the capacity (a triangle larger than a cell)
@@ -472,57 +483,40 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _add_neighbour(self, p, q, count):
+        # lists q in slot `count` of p's list; returns 1 (counts go up with `+=`: see `_joined`)
         if count < NEIGHBOURS:
             self.neighbours[p, count] = q
-            count += 1
-        else:
-            ti.atomic_add(self.overflow[None], 1)
-        return count
+        return 1
 
     @ti.func
-    def _add_triangle(self, p, t, found, reach):
+    def _within(self, p, t, reach):
+        """True when triangle ``t`` has a point within ``reach`` of particle ``p``."""
         x = ti.static(self.system.x)
         k = self.corners[t]
         weights = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
         y = weights[0] * x[k[0]] + weights[1] * x[k[1]] + weights[2] * x[k[2]]
-        if (x[p] - y).norm_sqr() < reach * reach:
-            if found < TRIANGLES:
-                self.triangles[p, found] = t
-                self.triangle_count[p] = found + 1
-            else:
-                ti.atomic_add(self.overflow[None], 1)
+        return (x[p] - y).norm_sqr() < reach * reach
 
     @ti.func
     def _gather_corners(self, rebuild: ti.template()):
-        # each corner's contacts, appended in any order, then sorted (a fixed order for the sums)
+        # each corner's contacts: a serial pass over the lists, so each corner's are in the order
+        # of their codes (and no atomics: on Vulkan appending with them lost entries)
         s = self.system
-        ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
+        ti.loop_config(serialize=True)
+        for _ in range(1):
             if self._moved[None] > rebuild:
-                self.corner_count[p] = 0
-        ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
-            if self._moved[None] > rebuild:
-                for slot in range(self.triangle_count[p]):
-                    k = self.corners[self.triangles[p, slot]]
-                    for corner in ti.static(range(3)):
-                        at = ti.atomic_add(self.corner_count[k[corner]], 1)
-                        if at < CORNERS:
-                            self.as_corner[k[corner], at] = (p * TRIANGLES + slot) * 4 + corner
-                        else:
-                            ti.atomic_add(self.overflow[None], 1)
-        ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
-            if self._moved[None] > rebuild:
-                count = ti.min(self.corner_count[p], CORNERS)
-                self.corner_count[p] = count
-                for i in range(1, count):   # insertion sort: a handful of entries
-                    key = self.as_corner[p, i]
-                    j = i - 1
-                    while j >= 0 and self.as_corner[p, j] > key:
-                        self.as_corner[p, j + 1] = self.as_corner[p, j]
-                        j -= 1
-                    self.as_corner[p, j + 1] = key
+                for p in range(s.n):
+                    self.corner_count[p] = 0
+                for p in range(s.n):
+                    for slot in range(self.triangle_count[p]):
+                        k = self.corners[self.triangles[p, slot]]
+                        for corner in ti.static(range(3)):
+                            at = self.corner_count[k[corner]]
+                            if at < CORNERS:
+                                self.as_corner[k[corner], at] = (p * TRIANGLES + slot) * 4 + corner
+                                self.corner_count[k[corner]] += 1
+                            else:
+                                self.overflow[None] += 1
 
     # -- the contacts -------------------------------------------------------------------
 
@@ -600,13 +594,13 @@ class SelfCollision(Constraint):
                     u = (xp - x_start[p]) - (x[q] - x_start[q])   # relative sliding this step
                     total -= share * (u - u.dot(normal) * normal)
                 else:
-                    total[0] = ti.max(total[0], self.thickness - dist)
+                    total[0] += ti.max(self.thickness - dist - total[0], 0.0)   # the max, by += (`_joined`)
                 active += 1
         if ti.static(self.n_triangles > 0):
             sign = ti.static(1.0 if mode == 0 else -1.0)   # the push moves the point out; friction against its sliding
             for slot in range(self.triangle_count[p]):     # p against a triangle
                 if ti.static(mode == 2):
-                    total[0] = ti.max(total[0], self._face(p, slot, x)[3])
+                    total[0] += ti.max(self._face(p, slot, x)[3] - total[0], 0.0)
                 elif self.face_weights[p, slot].sum() > 0:
                     total += sign * w[p] * self.face_value[p, slot]
                     active += 1

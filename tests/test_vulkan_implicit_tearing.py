@@ -1,5 +1,5 @@
-"""Backward Euler, BDF2, tearing (springs and distance constraints) and self-collision on Taichi's
-Vulkan backend (lavapipe without a GPU).
+"""Backward Euler, BDF2, tearing (springs and distance constraints) and self-collision (a heap, a
+particle sliding on a face) on Taichi's Vulkan backend (lavapipe without a GPU).
 
 There the step's loops run in parallel, so the implicit methods drive their CG loop from Python
 and the tearing and contact passes run as parallel loops. Switching arch resets Taichi, so this
@@ -59,3 +59,15 @@ def test_a_distance_constraint_tears_at_its_strain_on_vulkan(method):
     assert sim.system.broken_springs().tolist() == [0, 1][:len(pairs)]
     assert expected < start <= expected + DT + 1e-9
     assert after == pytest.approx(before, abs=1e-4)   # f32: a velocity to about 4 eps |x| / dt
+
+
+def test_a_particle_slides_on_a_face_to_the_coulomb_stop_on_vulkan():
+    # the particle grid (a particle on no cloth) and the triangle contacts on parallel loops
+    from test_self_collision import H, coarse
+
+    g, mu = 9.81, 0.3
+    sim = sandbox.Simulation(coarse({"position": [-0.6, H, 0.3], "mass": 0.01, "velocity": [1.0, 0, 0]},
+                                    (0, -g, 0), mu), arch="vulkan")
+    sim.step(500)
+    x = sim.positions()[4]
+    assert abs((x[0] + 0.6) - 1.0 / (2 * mu * g)) < 0.01 / (2 * mu * g) and abs(x[1] - H) < 1e-4
