@@ -3,14 +3,15 @@
 # A 1 x 1 m cloth of 20 x 20 particles (spacing 5.3 cm) hangs from its top
 # edge, its lower edge 5 cm above the ground; the edge is lowered to the
 # ground in 1.5 s while it moves 0.3 m sideways, so the cloth buckles and
-# folds onto itself in layers. Self-collision keeps every two
-# particles that share no spring 4 cm apart (a hashed grid rebuilt every
-# step), with friction between the layers, so the folds pile up instead of
+# folds onto itself in layers. Self-collision keeps every particle 4 cm
+# from the cloth's triangles and from the particles it shares no spring with
+# (contact lists from hashed grids, rebuilt when a particle has moved 2.5 mm),
+# with Coulomb friction between the layers, so the folds pile up instead of
 # passing through each other.
 #
 # Try: drop the self_collision entry (the layers sink into each other and
-# the heap flattens); thickness: 0.02 (thinner layers, and a particle can
-# slip between two others: contacts are particle-particle only).
+# the heap flattens); thickness: 0.02 (thinner layers, less than half the
+# particle spacing: the triangles still hold them, 2 cm apart).
 name: cloth heap
 dt: 0.001
 integrator: symplectic_euler
