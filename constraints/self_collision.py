@@ -151,16 +151,19 @@ class SelfCollision(Constraint):
 
     def _bind_joined(self, system) -> None:
         # the particles each one shares a spring with (CSR): those pairs are never in contact
-        n, ends = system.n, system.arrays.springs
-        owner = np.concatenate([ends[:, 0], ends[:, 1]]) if len(ends) else np.zeros(0, np.int64)
-        other = np.concatenate([ends[:, 1], ends[:, 0]]) if len(ends) else np.zeros(0, np.int64)
+        ends = system.arrays.springs.astype(np.int64).reshape(-1, 2)
+        self.joined_start, self.joined = self._csr(system.n, np.concatenate([ends[:, 0], ends[:, 1]]),
+                                                   np.concatenate([ends[:, 1], ends[:, 0]]))
+
+    def _csr(self, n: int, owner: np.ndarray, other: np.ndarray):
+        """Fields ``(start, values)``: the ``other`` of each owner, ascending, from ``start[p]``."""
         order = np.lexsort((other, owner))
         starts = np.zeros(n + 1, np.int64)
         np.add.at(starts, owner + 1, 1)
-        self.joined_start = ti.field(ti.i32, n + 1)
-        self.joined = ti.field(ti.i32, max(len(other), 1))
-        starts, joined = np.cumsum(starts).astype(np.int32), other[order].astype(np.int32)
-        runtime.write(lambda: self._load(starts, joined if len(joined) else np.zeros(1, np.int32)))
+        start, values = ti.field(ti.i32, n + 1), ti.field(ti.i32, max(len(other), 1))
+        starts, entries = np.cumsum(starts).astype(np.int32), other[order].astype(np.int32)
+        runtime.write(lambda: self._load_csr(start, values, starts, entries if len(entries) else np.zeros(1, np.int32)))
+        return start, values
 
     def _bind_near(self, system) -> None:
         # each cloth particle's partners within two grid steps that no spring joins (CSR): the
@@ -180,14 +183,7 @@ class SelfCollision(Constraint):
         other = np.concatenate(other) if other else np.zeros(0, np.int64)
         springs = ends.min(axis=1) * n + ends.max(axis=1) if len(ends) else np.zeros(0, np.int64)
         keep = ~np.isin(np.minimum(owner, other) * n + np.maximum(owner, other), springs)
-        owner, other = owner[keep], other[keep]
-        order = np.lexsort((other, owner))
-        starts = np.zeros(n + 1, np.int64)
-        np.add.at(starts, owner + 1, 1)
-        self.near_start = ti.field(ti.i32, n + 1)
-        self.near = ti.field(ti.i32, max(len(other), 1))
-        starts, near = np.cumsum(starts).astype(np.int32), other[order].astype(np.int32)
-        runtime.write(lambda: self._load_near(starts, near if len(near) else np.zeros(1, np.int32)))
+        self.near_start, self.near = self._csr(n, owner[keep], other[keep])
         #: whether some particle is on no cloth (a particles body): only pairs with one go through the grid
         self.loose = ti.field(ti.i32, n)
         self.has_loose = bool((place[:, 1] < 0).any())
@@ -195,11 +191,12 @@ class SelfCollision(Constraint):
         runtime.write(lambda: self.loose.from_numpy(loose))
 
     @ti.kernel
-    def _load_near(self, starts: ti.types.ndarray(), near: ti.types.ndarray()):
-        for p in range(self.system.n + 1):
-            self.near_start[p] = starts[p]
-        for e in range(near.shape[0]):
-            self.near[e] = near[e]
+    def _load_csr(self, start: ti.template(), values: ti.template(), starts: ti.types.ndarray(),
+                  entries: ti.types.ndarray()):
+        for p in range(starts.shape[0]):
+            start[p] = starts[p]
+        for e in range(entries.shape[0]):
+            values[e] = entries[e]
 
     def _bind_triangles(self, system) -> None:
         # the cloth's triangles, their hashed grid (a triangle in each cell its box overlaps; room
@@ -256,13 +253,6 @@ class SelfCollision(Constraint):
         self.passes = ti.field(ti.i32, ())                         # relaxation passes so far in the step
         if self.n_triangles:
             runtime.write(lambda: self._load_triangles(corners, place, tri_place.astype(np.int32)))
-
-    @ti.kernel
-    def _load(self, starts: ti.types.ndarray(), joined: ti.types.ndarray()):
-        for p in range(self.system.n + 1):
-            self.joined_start[p] = starts[p]
-        for e in range(joined.shape[0]):
-            self.joined[e] = joined[e]
 
     @ti.kernel
     def _load_triangles(self, corners: ti.types.ndarray(), place: ti.types.ndarray(), tri_place: ti.types.ndarray()):
