@@ -1,10 +1,6 @@
-"""Self-collision: particles keep a thickness from one another and from the cloth's triangles.
+"""Self-collision: particles keep a thickness from the cloth's triangles and from one another.
 
 Two kinds of contact, both between things that share no spring:
-
-- **particle-particle**, ``p, q`` closer than the thickness ``h`` (``d = x_q - x_p``, ``n = d / |d|``)::
-
-      x_p -= w_p / (w_p + w_q) (h - |d|) n
 
 - **particle-triangle** (vertex-face), ``p`` closer than ``h`` to the point ``y = sum b_k x_k`` of
   a cloth triangle ``(a, b, c)`` nearest to it (barycentric ``b_k``, Ericson's *Real-Time
@@ -16,26 +12,40 @@ Two kinds of contact, both between things that share no spring:
   (the PBD projection of ``|x_p - y| >= h``: it keeps the momentum, as the gradients sum to zero).
   A triangle is skipped for ``p`` when ``p`` is on its cloth within two grid steps of a corner
   (where the cloth's springs reach).
+- **particle-particle**, ``p, q`` closer than the thickness ``h`` (``d = x_q - x_p``, ``n = d / |d|``)::
 
-Each particle keeps lists of its candidates: the particles and triangles within ``thickness +
-margin`` of it, found through two hashed grids of cells twice that size (a counting sort; a
-triangle sits in every cell its bounding box overlaps, and is reported once, from the lowest
-cell where box and query overlap: Teschner et al. 2003), and, for each of its triangle
-corners, the contacts it takes part in as a corner (sorted, so the sums run in a fixed
-order). The lists are rebuilt at the start of a step whenever some particle has moved more than
-a quarter of the margin since the last build (a Verlet list: a pair that can touch within the
-step is still listed), so a cloth at rest costs little.
+      x_p -= w_p / (w_p + w_q) (h - |d|) n
+
+  for the pairs the triangles do not cover: two particles of one cloth within two grid steps
+  that no spring joins (a fixed list), and pairs with a particle on no cloth (a ``particles``
+  body). Any other particle near a cloth particle ``q`` is near a triangle of ``q`` it does not
+  skip, which keeps it ``h`` from ``q``.
+
+Each particle keeps lists of its candidates within ``thickness + margin``: its fixed partners
+that near, the triangles found through a hashed grid of triangle boxes (a counting sort; a
+triangle sits in every cell its box overlaps, and is reported once, from the lowest cell where
+box and query overlap: Teschner et al. 2003), the particles on no cloth through a hashed grid
+of particles (cells twice the reach, or for triangles the largest triangle box if larger: a
+query overlaps 2 x 2 x 2 cells), and, as the corner of triangles, the contacts it takes part in
+(in a fixed order). The lists are rebuilt at the start of a step whenever some particle has
+moved more than a quarter of the margin since the last build (a Verlet list: a pair that can
+touch within the step is still listed), so a cloth at rest costs little.
 
 The relaxation passes gather, per particle, the corrections of every contact it takes part in
 and apply their average (Jacobi, Macklin et al. 2014, sec. 4.2: race-free, the same bit for
 bit, run to run; serial and parallel kernels agree to round-off, as fast math may contract
-products differently in the two). Friction, once after the passes, is Coulomb's: each
-contact's relative sliding over the step is removed (sticking), shared as the normal push is,
-but a particle's friction correction is at most ``friction`` times the normal correction the
-passes gave it in the step (sliding; so friction decelerates a particle sliding on a layer at
-``friction * g``). A particle that moves more than about ``margin / 4`` in one step can miss a
-contact; a list holds at most ``NEIGHBOURS`` particles, ``TRIANGLES`` triangles and ``CORNERS``
-corner contacts (``overflow`` counts the rest).
+products differently in the two); they visit only the particles with candidates, and after a
+step's first pass only the contacts it found within ``margin / 4`` of touching. Friction, once
+after the passes, is Coulomb's: each contact's relative sliding over the step is removed
+(sticking), shared as the normal push is, but a particle's friction correction is at most
+``friction`` times the normal correction the passes gave it in the step (sliding; so friction
+decelerates a particle sliding on a layer at ``friction * g``).
+
+Not covered: edge-edge contact (two edges of coarse triangles can cross), and a particle that
+moves more than about ``margin / 4`` in one step can miss a contact. A list holds at most
+``NEIGHBOURS`` particles, ``TRIANGLES`` triangles and ``CORNERS`` corner contacts, and a
+triangle stretched over more than 4 cells along an axis is cut there (``overflow`` counts what
+did not fit).
 """
 
 from typing import Annotated
@@ -49,8 +59,8 @@ from sandbox import Constraint, register_constraint, runtime
 __all__ = ["SelfCollision", "SelfCollisionParams"]
 
 _HASH = (73856093, 19349663, 83492791)
-#: at most this many contact candidates of each kind a particle (a cloth layer brings about 4
-#: particles and 8 triangles at margin = thickness / 4)
+#: at most this many contact candidates of each kind a particle (a cloth layer near it brings a
+#: few triangles at margin = thickness / 4; the heap's particles have 10 at most)
 NEIGHBOURS = 32
 TRIANGLES = 32
 #: at most this many contacts a particle takes part in as a triangle's corner
@@ -338,8 +348,8 @@ class SelfCollision(Constraint):
                     k = self.corners[t]
                     a, b, c = s.x[k[0]], s.x[k[1]], s.x[k[2]]
                     self.box_min[t], self.box_max[t] = ti.min(a, b, c), ti.max(a, b, c)
-                    # (a box over more than 4 cells along an axis, a triangle torn and stretched
-                    # to twice its size, is cut there: `overflow` counts it)
+                    # (a box over more than 4 cells along an axis, a triangle stretched to three
+                    # times the largest at the start, torn loose, is cut there: `overflow` counts it)
                     low = ti.floor(self.box_min[t] / self.tri_cell, ti.i32)
                     high = ti.floor(self.box_max[t] / self.tri_cell, ti.i32)
                     if (high - low > 3).any():
