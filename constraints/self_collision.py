@@ -232,6 +232,16 @@ class SelfCollision(Constraint):
                              axis=1) if len(corners) else np.zeros((0, 3), np.int32)
         self.place = ti.Vector.field(3, ti.i32, n)
         self.tri_place = ti.Vector.field(3, ti.i32, t)
+        # each triangle's edge springs (global indices, -1: none): a torn triangle is no contact
+        ends = system.arrays.springs.astype(np.int64).reshape(-1, 2)
+        keys = np.sort(ends.min(axis=1) * n + ends.max(axis=1))
+        order = np.argsort(ends.min(axis=1) * n + ends.max(axis=1), kind="stable")
+        edges = corners[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
+        wanted = edges.min(axis=1) * n + edges.max(axis=1)
+        at = np.minimum(np.searchsorted(keys, wanted), max(len(keys) - 1, 0))
+        found = (at < len(keys)) & (keys[at] == wanted) if len(keys) else np.zeros(len(wanted), bool)
+        tri_edges = np.where(found, order[at] if len(keys) else -1, -1).reshape(-1, 3).astype(np.int32)
+        self.tri_edges = ti.Vector.field(3, ti.i32, t)
         self.box_low = ti.Vector.field(3, ti.i32, t)
         self.box_high = ti.Vector.field(3, ti.i32, t)
         self.box_min = ti.Vector.field(3, system.dtype, t)   # the bounding boxes themselves [m]
@@ -262,13 +272,15 @@ class SelfCollision(Constraint):
         self.face_near = ti.field(ti.i32, self.triangles.shape)   # within margin / 4 of touching at the first pass
         self.passes = ti.field(ti.i32, ())                         # relaxation passes so far in the step
         if self.n_triangles:
-            runtime.write(lambda: self._load_triangles(corners, place, tri_place.astype(np.int32)))
+            runtime.write(lambda: self._load_triangles(corners, place, tri_place.astype(np.int32), tri_edges))
 
     @ti.kernel
-    def _load_triangles(self, corners: ti.types.ndarray(), place: ti.types.ndarray(), tri_place: ti.types.ndarray()):
+    def _load_triangles(self, corners: ti.types.ndarray(), place: ti.types.ndarray(), tri_place: ti.types.ndarray(),
+                        tri_edges: ti.types.ndarray()):
         for t in range(corners.shape[0]):
             self.corners[t] = ti.Vector([corners[t, 0], corners[t, 1], corners[t, 2]])
             self.tri_place[t] = ti.Vector([tri_place[t, 0], tri_place[t, 1], tri_place[t, 2]])
+            self.tri_edges[t] = ti.Vector([tri_edges[t, 0], tri_edges[t, 1], tri_edges[t, 2]])
         for p in range(place.shape[0]):
             self.place[p] = ti.Vector([place[p, 0], place[p, 1], place[p, 2]])
 
@@ -306,10 +318,23 @@ class SelfCollision(Constraint):
     def _skips(self, p, t):
         """True when triangle ``t`` is not a contact of ``p``: ``p`` is on its cloth within two grid
         steps of a corner (as far as a cloth's springs reach: a corner, and every particle joined
-        to one, is among them; a cloth folded tighter than that is held by its bending springs)."""
+        to one, is among them; a cloth folded tighter than that is held by its bending springs), or
+        the triangle has torn."""
         at, of = self.place[p], self.tri_place[t]
         near = ti.abs(2 * (at[1:] - of[1:]) - 1) <= 5   # (rows and columns from 2 below to 3 above)
-        return at[0] == of[0] and near.all()
+        return (at[0] == of[0] and near.all()) or self._torn(t)
+
+    @ti.func
+    def _torn(self, t):
+        """True when an edge spring of triangle ``t`` has broken (the drawn mesh drops it too)."""
+        torn = False
+        if ti.static(self.system.tearing):
+            edges = self.tri_edges[t]
+            broken = 0
+            for e in ti.static(range(3)):
+                broken += ti.cast(edges[e] >= 0 and self.system.spring_alive[ti.max(edges[e], 0)] == 0, ti.i32)
+            torn = broken > 0
+        return torn
 
     @ti.func
     def start(self, dt):

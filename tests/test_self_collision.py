@@ -139,3 +139,27 @@ def test_a_contact_with_a_free_cloth_keeps_the_momentum():
     np.testing.assert_allclose((masses * v).sum(axis=0), before, atol=1e-12)
     assert v[4, 1] > -0.5 and (masses[:4] * v[:4]).sum(axis=0)[1] < -0.15   # it passed its momentum on
     assert sim.solver.residual(sim.system) < 1e-6   # and stays out of the face
+
+
+def test_a_torn_triangle_is_no_contact():
+    # a particle resting on a coarse cloth's face; one corner of its triangle is pulled away
+    # until the triangle's edge springs tear: then it is no contact (the drawn mesh drops it
+    # too), and the particle falls through the hole
+    layout = sandbox.Simulation(coarse({"position": [0, 1, 0]}, (0, -9.81, 0))).system.arrays
+    corners = layout.bodies[0].triangles
+    t = int(np.flatnonzero((corners == 3).any(axis=1))[0])   # a triangle at the bottom right corner
+    centre = layout.positions[corners[t]].mean(axis=0)
+    scene = coarse({"position": [float(centre[0]), H, float(centre[2])], "mass": 0.01}, (0, -9.81, 0),
+                   pins=("top_left", "top_right", "bottom_left"))
+    cloth = scene["bodies"][0]
+    cloth["springs"] = {"structural": {"ks": 10.0, "tear_at": 0.1}, "shear": {"ks": 10.0, "tear_at": 0.1}}
+    cloth["pins"].append({"at": "bottom_right", "motion": {"type": "keyframes", "keys": [
+        {"time": 0.2}, {"time": 0.7, "offset": [1.0, 0.0, 1.0]}]}})
+    sim = sandbox.Simulation(scene)
+    contact = sim.solver.constraints[0]
+    sim.step(150)
+    assert t in contact.triangles.to_numpy()[4, :contact.triangle_count[4]]
+    assert abs(sim.positions()[4, 1] - H) < 1e-4 and not len(sim.system.broken_springs())
+    sim.step(650)
+    assert len(sim.system.broken_springs()) and t not in contact.triangles.to_numpy()[4, :contact.triangle_count[4]]
+    assert sim.positions()[4, 1] < -0.5
