@@ -31,11 +31,14 @@ query overlaps 2 x 2 x 2 cells), and, as the corner of triangles, the contacts i
 moved more than a quarter of the margin since the last build (a Verlet list: a pair that can
 touch within the step is still listed), so a cloth at rest costs little.
 
-The relaxation passes gather, per particle, the corrections of every contact it takes part in
-and apply their average (Jacobi, Macklin et al. 2014, sec. 4.2: race-free, the same bit for
-bit, run to run; serial and parallel kernels agree to round-off, as fast math may contract
-products differently in the two); they visit only the particles with candidates, and after a
-step's first pass only the contacts it found within ``margin / 4`` of touching. Friction, once
+A relaxation pass moves each particle by the average of the corrections of the contacts it
+takes part in (Jacobi, Macklin et al. 2014, sec. 4.2). In parallel, each contact is computed
+once into a record and each particle gathers its own (race-free, through its lists as point
+and as corner); serially (the CPU's frame kernel), each contact adds its corrections straight
+onto its point and corners, with no records. Either way a run is the same bit for bit, run to
+run; serial and parallel runs agree to round-off (the sums run in other orders, and fast math
+may contract products differently). The passes visit only the particles with candidates, and
+after a step's first pass only the contacts it found within ``margin / 4`` of touching. Friction, once
 after the passes, is Coulomb's: each contact's relative sliding over the step is removed
 (sticking), shared as the normal push is, but a particle's friction correction is at most
 ``friction`` times the normal correction the passes gave it in the step (sliding; so friction
@@ -139,8 +142,10 @@ class SelfCollision(Constraint):
         self.bucket_count = ti.field(ti.i32, self.buckets)
         self.bucket_start = ti.field(ti.i32, self.buckets + 1)
         self.sorted = ti.field(ti.i32, n)                # particles by bucket
-        self.sorted_key = ti.field(ti.i64, n)            # and the key of each one's cell (`_key`)
+        self.sorted_key = ti.field(ti.i32, n)            # and the key of each one's cell (`_key`)
+        #: a pass's summed corrections of each particle, and how many contacts they came from
         self.dx = ti.Vector.field(3, dtype, n)
+        self.hits = ti.field(ti.i32, n)
         #: each particle's normal push in the step so far [m] (friction's bound)
         self.pushed = ti.field(dtype, n)
         self.neighbours = ti.field(ti.i32, (n, NEIGHBOURS))
@@ -259,7 +264,7 @@ class SelfCollision(Constraint):
         self.entry_start = ti.field(ti.i32, self.entry_buckets + 1)
         #: an entry: the key of its cell (`_key`), and 8 t + bit a set where the cell is the lowest
         #: of the box along axis a (what reports a triangle once, see `_gather`)
-        self.entry_key = ti.field(ti.i64, self.entry_capacity)
+        self.entry_key = ti.field(ti.i32, self.entry_capacity)
         self.entry_code = ti.field(ti.i32, self.entry_capacity)
         self.triangles = ti.field(ti.i32, (n, TRIANGLES if self.n_triangles else 1))
         self.triangle_count = ti.field(ti.i32, n)
@@ -296,9 +301,12 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _key(self, c):
-        # a cell's three coordinates in one integer (21 bits each: cells of 1 cm reach 10 km)
-        k = ti.cast(c & 0x1FFFFF, ti.i64)
-        return (k[0] << 42) | (k[1] << 21) | k[2]
+        # a cell's three coordinates in one 32-bit integer, 10 bits each: cells 1,024 apart share a
+        # key, but two cells of one box never do (a box spans at most 4), and a far cell's
+        # triangle or particle only fails the exact distance test (no 64-bit integers: on Vulkan,
+        # lavapipe, a 64-bit field's writes corrupted the fields beside it)
+        k = c & 1023
+        return (k[0] << 20) | (k[1] << 10) | k[2]
 
     @ti.func
     def _hash(self, c):
@@ -562,48 +570,55 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _faces(self, mode: ti.template(), x_start: ti.template()):
-        """Each particle-triangle contact once, into ``face_value`` (``s n`` for the push, mode 0;
-        ``(u - (u.n) n) / (w_p + sum b^2 w)`` for friction, mode 1, with ``u`` the point's sliding
-        over the step relative to the triangle's) and ``face_weights`` (the barycentric ``b``;
-        zero for a contact not touching). The first pass of a step looks at every candidate and
-        marks those within ``margin / 4`` of touching; the other passes and friction look at
+        """Parallel passes: each particle-triangle contact once, into ``face_value`` (see
+        `_face_value`) and ``face_weights`` (the barycentric ``b``; zero for a contact not
+        touching), for `_contacts` to gather. The first pass of a step looks at every candidate
+        and marks those within ``margin / 4`` of touching; the other passes and friction look at
         those alone (a pass moves a particle far less; the next step looks at all again)."""
         s = self.system
-        x = ti.static(s.x)
-        slack = ti.static(self.thickness * (0.02 if mode == 1 else 0.0))
         first = self.passes[None] == 0 and ti.static(mode == 0)
         ti.loop_config(serialize=s.serial)
         for i in range(self.active_count[None]):
             p = self.active[i]
             for slot in range(self.triangle_count[p]):
                 if first or self.face_near[p, slot]:
-                    k, b, normal, depth, inverse = self._face(p, slot, x)
+                    k, b, normal, depth, inverse = self._face(p, slot, s.x)
                     if first:
                         self.face_near[p, slot] = ti.cast(depth > -0.25 * self.margin, ti.i32)
                     value = ti.Vector.zero(s.dtype, 3)
-                    if depth + slack > 0 and inverse > 0:
-                        if ti.static(mode == 0):
-                            value = inverse * depth * normal
-                        else:
-                            u = (x[p] - x_start[p]) - (b[0] * (x[k[0]] - x_start[k[0]])
-                                                       + b[1] * (x[k[1]] - x_start[k[1]])
-                                                       + b[2] * (x[k[2]] - x_start[k[2]]))
-                            value = inverse * (u - u.dot(normal) * normal)
+                    if self._touching(mode, depth, inverse):
+                        value = self._face_value(mode, p, k, b, normal, depth, inverse, x_start)
                     else:
                         b = ti.Vector.zero(s.dtype, 3)
                     self.face_value[p, slot], self.face_weights[p, slot] = value, b
 
     @ti.func
-    def _contacts(self, p, mode: ti.template(), x_start):
-        """Over the contacts of ``p``: the averaged push (mode 0), the averaged friction (mode 1),
-        or the deepest penetration (mode 2, in the first component). Modes 0 and 1 read the
-        particle-triangle contacts from ``_faces``."""
+    def _touching(self, mode: ti.template(), depth, inverse):
+        # (friction also acts on contacts just resolved, a little beyond the thickness)
+        slack = ti.static(self.thickness * (0.02 if mode == 1 else 0.0))
+        return depth + slack > 0 and inverse > 0
+
+    @ti.func
+    def _face_value(self, mode: ti.template(), p, k, b, normal, depth, inverse, x_start: ti.template()):
+        """``s n`` for the push (mode 0); ``(u - (u.n) n) / (w_p + sum b^2 w)`` for friction (mode
+        1), with ``u`` the point's sliding over the step relative to the triangle's."""
+        x = ti.static(self.system.x)
+        value = inverse * depth * normal
+        if ti.static(mode == 1):
+            u = (x[p] - x_start[p]) - (b[0] * (x[k[0]] - x_start[k[0]]) + b[1] * (x[k[1]] - x_start[k[1]])
+                                       + b[2] * (x[k[2]] - x_start[k[2]]))
+            value = inverse * (u - u.dot(normal) * normal)
+        return value
+
+    @ti.func
+    def _pairs(self, p, mode: ti.template(), x_start):
+        """Over the particle-particle contacts of ``p``: the summed push (mode 0) or friction
+        (mode 1) and, in the fourth component, how many; or the deepest penetration (mode 2, first
+        component)."""
         s = self.system
         x, w = ti.static(s.x, s.inv_mass)
         xp = x[p]
-        total = ti.Vector.zero(s.dtype, 3)
-        active = 0
-        # (friction also acts on contacts just resolved, a little beyond the thickness)
+        total = ti.Vector.zero(s.dtype, 4)
         reach2 = ti.static(self.thickness ** 2 * (1.04 if mode == 1 else 1.0))
         for i in range(self.neighbour_count[p]):
             q = self.neighbours[p, i]
@@ -613,77 +628,144 @@ class SelfCollision(Constraint):
                 dist = ti.sqrt(dist2)
                 normal = d / dist
                 share = w[p] / (w[p] + w[q]) if w[p] + w[q] > 0 else 0.0
+                push = ti.Vector.zero(s.dtype, 3)
                 if ti.static(mode == 0):
-                    total -= share * (self.thickness - dist) * normal
+                    push = -share * (self.thickness - dist) * normal
                 elif ti.static(mode == 1):
                     u = (xp - x_start[p]) - (x[q] - x_start[q])   # relative sliding this step
-                    total -= share * (u - u.dot(normal) * normal)
+                    push = -share * (u - u.dot(normal) * normal)
                 else:
                     total[0] += ti.max(self.thickness - dist - total[0], 0.0)   # the max, by += (`_joined`)
-                active += 1
+                total += ti.Vector([push[0], push[1], push[2], 1.0])
+        return total
+
+    @ti.func
+    def _contacts(self, p, mode: ti.template(), x_start):
+        """Parallel passes: over the contacts of ``p``, the summed push (mode 0) or friction (mode
+        1) and, in the fourth component, how many (the triangle contacts read from `_faces`); or
+        the deepest penetration (mode 2, first component)."""
+        s = self.system
+        w = ti.static(s.inv_mass)
+        total = self._pairs(p, mode, x_start)
         if ti.static(self.n_triangles > 0):
             sign = ti.static(1.0 if mode == 0 else -1.0)   # the push moves the point out; friction against its sliding
             for slot in range(self.triangle_count[p]):     # p against a triangle
                 if ti.static(mode == 2):
-                    total[0] += ti.max(self._face(p, slot, x)[3] - total[0], 0.0)
+                    total[0] += ti.max(self._face(p, slot, s.x)[3] - total[0], 0.0)
                 elif self.face_weights[p, slot].sum() > 0:
-                    total += sign * w[p] * self.face_value[p, slot]
-                    active += 1
+                    value = sign * w[p] * self.face_value[p, slot]
+                    total += ti.Vector([value[0], value[1], value[2], 1.0])
             if ti.static(mode != 2):
                 for i in range(self.corner_count[p]):     # p as the corner of a triangle, against a point
                     code = self.as_corner[p, i]
                     point, slot, corner = code // (4 * TRIANGLES), code // 4 % TRIANGLES, code % 4
                     share = self.face_weights[point, slot][corner] * w[p]
                     if share > 0:
-                        total -= sign * share * self.face_value[point, slot]
-                        active += 1
-        if ti.static(mode != 2):
-            if active > 0:
-                total /= active
+                        value = -sign * share * self.face_value[point, slot]
+                        total += ti.Vector([value[0], value[1], value[2], 1.0])
         return total
+
+    @ti.func
+    def _scatter(self, mode: ti.template(), x_start: ti.template()):
+        """Serial passes (one thread): each contact once, its corrections added straight onto
+        the point and the triangle's corners, into ``dx`` (sums) and ``hits`` (counts); the same
+        sums as `_faces` and `_contacts` gather, with no per-contact records or corner lists."""
+        s = self.system
+        x, w = ti.static(s.x, s.inv_mass)
+        first = self.passes[None] == 0 and ti.static(mode == 0)
+        sign = ti.static(1.0 if mode == 0 else -1.0)
+        ti.loop_config(serialize=True)
+        for i in range(self.active_count[None]):
+            p = self.active[i]
+            self.dx[p], self.hits[p] = ti.Vector.zero(s.dtype, 3), 0
+        ti.loop_config(serialize=True)
+        for i in range(self.active_count[None]):
+            p = self.active[i]
+            pairs = self._pairs(p, mode, x_start)
+            self.dx[p] += ti.Vector([pairs[0], pairs[1], pairs[2]])
+            self.hits[p] += ti.cast(pairs[3], ti.i32)
+            if ti.static(self.n_triangles > 0):
+                for slot in range(self.triangle_count[p]):
+                    if first or self.face_near[p, slot]:
+                        k, b, normal, depth, inverse = self._face(p, slot, x)
+                        if first:
+                            self.face_near[p, slot] = ti.cast(depth > -0.25 * self.margin, ti.i32)
+                        if self._touching(mode, depth, inverse):
+                            value = sign * self._face_value(mode, p, k, b, normal, depth, inverse, x_start)
+                            self.dx[p] += w[p] * value
+                            self.hits[p] += 1
+                            for c in ti.static(range(3)):
+                                share = b[c] * w[k[c]]
+                                if share > 0:
+                                    self.dx[k[c]] -= share * value
+                                    self.hits[k[c]] += 1
 
     # -- the contract -------------------------------------------------------------------
 
     @ti.func
     def relax(self, dt):
         s = self.system
-        if ti.static(self.n_triangles > 0):
-            self._faces(0, s.x)
-        ti.loop_config(serialize=s.serial)
-        for i in range(self.active_count[None]):
-            p = self.active[i]
-            self.dx[p] = self.omega * self._contacts(p, 0, s.x)
-        ti.loop_config(serialize=s.serial)
-        for i in range(self.active_count[None]):
-            p = self.active[i]
-            s.x[p] += self.dx[p]
-            self.pushed[p] += self.dx[p].norm()
-            if i == 0:
-                self.passes[None] += 1
+        if ti.static(s.serial):
+            self._scatter(0, s.x)
+            ti.loop_config(serialize=True)
+            for i in range(self.active_count[None]):
+                p = self.active[i]
+                if self.hits[p] > 0:   # omega times the average
+                    push = self.omega / self.hits[p] * self.dx[p]
+                    s.x[p] += push
+                    self.pushed[p] += push.norm()
+        else:
+            if ti.static(self.n_triangles > 0):
+                self._faces(0, s.x)
+            ti.loop_config(serialize=s.serial)
+            for i in range(self.active_count[None]):
+                p = self.active[i]
+                total = self._contacts(p, 0, s.x)
+                self.dx[p] = self.omega / ti.max(total[3], 1.0) * ti.Vector([total[0], total[1], total[2]])
+            ti.loop_config(serialize=s.serial)
+            for i in range(self.active_count[None]):
+                p = self.active[i]
+                s.x[p] += self.dx[p]
+                self.pushed[p] += self.dx[p].norm()
+        self.passes[None] += 1
 
     @ti.func
     def finish(self, dt, x_start: ti.template()):
         # Coulomb: the sliding removed is at most `friction` times the normal push of the step
         s = self.system
         if ti.static(self.friction > 0):
-            if ti.static(self.n_triangles > 0):
-                self._faces(1, x_start)
-            ti.loop_config(serialize=s.serial)
-            for i in range(self.active_count[None]):
-                p = self.active[i]
-                stick = self._contacts(p, 1, x_start)
-                bound = self.friction * self.pushed[p]
-                size = stick.norm()
-                self.dx[p] = stick * (bound / size if size > bound else 1.0)
-            ti.loop_config(serialize=s.serial)
-            for i in range(self.active_count[None]):
-                p = self.active[i]
-                s.x[p] += self.dx[p]
+            if ti.static(s.serial):
+                self._scatter(1, x_start)
+                ti.loop_config(serialize=True)
+                for i in range(self.active_count[None]):
+                    p = self.active[i]
+                    if self.hits[p] > 0:
+                        self.dx[p] = self._coulomb(p, self.dx[p] / self.hits[p])
+                        s.x[p] += self.dx[p]
+            else:
+                if ti.static(self.n_triangles > 0):
+                    self._faces(1, x_start)
+                ti.loop_config(serialize=s.serial)
+                for i in range(self.active_count[None]):
+                    p = self.active[i]
+                    total = self._contacts(p, 1, x_start)
+                    self.dx[p] = self._coulomb(p, ti.Vector([total[0], total[1], total[2]]) / ti.max(total[3], 1.0))
+                ti.loop_config(serialize=s.serial)
+                for i in range(self.active_count[None]):
+                    p = self.active[i]
+                    s.x[p] += self.dx[p]
+
+    @ti.func
+    def _coulomb(self, p, stick):
+        """The friction correction of ``p``: ``stick`` (all its sliding removed), shortened to at
+        most ``friction`` times the normal push of the step."""
+        bound, size = self.friction * self.pushed[p], stick.norm()
+        return stick * (bound / size if size > bound else 1.0)
 
     @ti.func
     def worst(self):
         """The deepest remaining penetration of the thickness [m]."""
         worst = 0.0
         for p in range(self.system.n):
-            ti.atomic_max(worst, self._contacts(p, 2, self.system.x)[0])
+            ti.atomic_max(worst, self._contacts(p, 2, self.system.x)[0])   # (mode 2 needs no `_faces`)
         return worst
