@@ -239,8 +239,8 @@ class SelfCollision(Constraint):
         self.tri_place = ti.Vector.field(3, ti.i32, t)
         # each triangle's edge springs (global indices, -1: none): a torn triangle is no contact
         ends = system.arrays.springs.astype(np.int64).reshape(-1, 2)
-        keys = np.sort(ends.min(axis=1) * n + ends.max(axis=1))
         order = np.argsort(ends.min(axis=1) * n + ends.max(axis=1), kind="stable")
+        keys = (ends.min(axis=1) * n + ends.max(axis=1))[order]
         edges = corners[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
         wanted = edges.min(axis=1) * n + edges.max(axis=1)
         at = np.minimum(np.searchsorted(keys, wanted), max(len(keys) - 1, 0))
