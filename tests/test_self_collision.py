@@ -97,8 +97,8 @@ H = 0.05   # the thickness of the coarse-cloth scenes
 
 
 def coarse(particle: dict, gravity, friction=0.3, pins=("top_left", "top_right", "bottom_left", "bottom_right")):
-    """A 2 x 2 m horizontal cloth of 2 x 2 particles (two triangles, corners 1 m and more from any
-    point of interest: only their faces can hold it) and one free particle."""
+    """A 2 x 2 m horizontal cloth of 2 x 2 particles (two triangles; the free particle of each test
+    stays 0.6 m and more from every corner, so only the faces can hold it) and one free particle."""
     return {"dt": 1e-3, "gravity": list(gravity), "integrator": "symplectic_euler",
             "bodies": [{"type": "cloth", "size": [2.0, 2.0], "resolution": [2, 2], "mass": 1.0,
                         "position": [0, 0, 0], "orientation": "horizontal", "pins": list(pins),
