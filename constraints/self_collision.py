@@ -315,8 +315,8 @@ class SelfCollision(Constraint):
     @ti.func
     def _joined(self, p, q):
         """True when a spring joins ``p`` and ``q``."""
-        # (a sum, not `found = True`: on Vulkan a variable assigned in a loop can lose the
-        # value, taichi-dev/taichi#8432; `+=` keeps it)
+        # (a sum rather than `found = True` in the loop: taichi-dev/taichi#8432 reports loop-carried
+        # assignments going wrong on Vulkan where `+=` does not; counts here go up by `+=` alike)
         hits = 0
         for e in range(self.joined_start[p], self.joined_start[p + 1]):
             hits += ti.cast(self.joined[e] == q, ti.i32)
