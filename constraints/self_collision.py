@@ -468,7 +468,8 @@ class SelfCollision(Constraint):
                 for i in range(self.near_start[p], self.near_start[p + 1]):   # partners on p's cloth
                     q = self.near[i]
                     if (x[q] - xp).norm_sqr() < reach * reach:
-                        count += self._add_neighbour(p, q, count)
+                        self._list_neighbour(p, q, count)
+                        count += 1
                 for o in ti.static(range(8)):
                     if ti.static(self.has_loose):   # pairs with a particle on no cloth
                         c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
@@ -480,7 +481,8 @@ class SelfCollision(Constraint):
                             if q != p and self.sorted_key[k] == key and self.loose[p] + self.loose[q] > 0:
                                 if (x[q] - xp).norm_sqr() < reach * reach:
                                     if not self._joined(p, q):
-                                        count += self._add_neighbour(p, q, count)
+                                        self._list_neighbour(p, q, count)
+                                        count += 1
                     if ti.static(self.n_triangles > 0):
                         c = tri_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
                         key = self._key(c)
@@ -498,7 +500,8 @@ class SelfCollision(Constraint):
                                     # only a box within reach can hold a point within reach
                                     outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
                                     if outside.norm_sqr() < reach * reach:
-                                        if self._within(p, t, reach):
+                                        # (a point within the reach: depth above -margin)
+                                        if self._face_of(p, t, x)[3] > -self.margin:
                                             if found < TRIANGLES:
                                                 self.triangles[p, found] = t
                                             found += 1
@@ -515,20 +518,10 @@ class SelfCollision(Constraint):
                         self.overflow[None] += spill
 
     @ti.func
-    def _add_neighbour(self, p, q, count):
-        # lists q in slot `count` of p's list; returns 1 (counts go up with `+=`: see `_joined`)
+    def _list_neighbour(self, p, q, count):
+        # q in slot `count` of p's list, if there is room (`_gather` counts what did not fit)
         if count < NEIGHBOURS:
             self.neighbours[p, count] = q
-        return 1
-
-    @ti.func
-    def _within(self, p, t, reach):
-        """True when triangle ``t`` has a point within ``reach`` of particle ``p``."""
-        x = ti.static(self.system.x)
-        k = self.corners[t]
-        weights = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
-        y = weights[0] * x[k[0]] + weights[1] * x[k[1]] + weights[2] * x[k[2]]
-        return (x[p] - y).norm_sqr() < reach * reach
 
     @ti.func
     def _gather_corners(self, rebuild: ti.template()):
@@ -555,10 +548,15 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _face(self, point, slot, x: ti.template()):
-        """The contact of ``point`` with its candidate triangle ``slot``: its corners, their
-        barycentric weights, the normal, the depth ``h - |x_p - y|`` and ``1 / (w_p + sum b^2 w)``."""
+        """The contact of ``point`` with its candidate triangle ``slot`` (see `_face_of`)."""
+        return self._face_of(point, self.triangles[point, slot], x)
+
+    @ti.func
+    def _face_of(self, point, t, x: ti.template()):
+        """The contact of ``point`` with triangle ``t``: its corners, their barycentric weights,
+        the normal, the depth ``h - |x_p - y|`` and ``1 / (w_p + sum b^2 w)``."""
         w = ti.static(self.system.inv_mass)
-        k = self.corners[self.triangles[point, slot]]
+        k = self.corners[t]
         xp = x[point]
         b = closest_on_triangle(xp, x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
         d = xp - (b[0] * x[k[0]] + b[1] * x[k[1]] + b[2] * x[k[2]])
