@@ -27,9 +27,12 @@ triangle sits in every cell its box overlaps, and is reported once, from the low
 box and query overlap: Teschner et al. 2003), the particles on no cloth through a hashed grid
 of particles (cells twice the reach, or for triangles the largest triangle box if larger: a
 query overlaps 2 x 2 x 2 cells), and, as the corner of triangles, the contacts it takes part in
-(in a fixed order). The lists are rebuilt at the start of a step whenever some particle has
-moved more than a quarter of the margin since the last build (a Verlet list: a pair that can
-touch within the step is still listed), so a cloth at rest costs little.
+(in a fixed order). The lists are built in ``prepare``, at the positions the step's passes
+start from, and rebuilt whenever the particles have moved ``7/16`` of the margin since the last
+build, measured about the middle of the span of their moves (a Verlet list: a common
+translation changes no distance, and with the passes' own corrections of at most
+``margin / 16`` a step, a pair not listed is still more than ``thickness`` apart), so a cloth at
+rest, or one carried along as a whole, costs little.
 
 A relaxation pass moves each particle by the average of the corrections of the contacts it
 takes part in (Jacobi, Macklin et al. 2014, sec. 4.2). In parallel, each contact is computed
@@ -37,15 +40,19 @@ once into a record and each particle gathers its own (race-free, through its lis
 and as corner); serially (the CPU's frame kernel), each contact adds its corrections straight
 onto its point and corners, with no records. Either way a run is the same bit for bit, run to
 run; serial and parallel runs agree to round-off (the sums run in other orders, and fast math
-may contract products differently). The passes visit only the particles with candidates, and
-after a step's first pass only the contacts it found within ``margin / 4`` of touching. Friction, once
+may contract products differently). The passes visit only the particles with candidates and,
+of the triangles, only the contacts marked within ``margin / 4`` of touching (marked again when
+the particles have moved ``margin / 16`` since); each such contact pushes along the line to the
+point of the triangle nearest when the step's passes began (its barycentric weights found once
+a step, not once a pass: PBD's contact fixed for the step). Friction, once
 after the passes, is Coulomb's: each contact's relative sliding over the step is removed
 (sticking), shared as the normal push is, but a particle's friction correction is at most
 ``friction`` times the normal correction the passes gave it in the step (sliding; so friction
 decelerates a particle sliding on a layer at ``friction * g``).
 
-Not covered: edge-edge contact (two edges of coarse triangles can cross), and a particle that
-moves more than about ``margin / 4`` in one step can miss a contact. A list holds at most
+Not covered: edge-edge contact (two edges of coarse triangles can cross), and a contact can be
+missed when the passes of one step move a particle more than about ``margin / 16`` (the
+step's own integration is counted in). A list holds at most
 ``NEIGHBOURS`` particles, ``TRIANGLES`` triangles and ``CORNERS`` corner contacts, and a
 triangle stretched over more than 4 cells along an axis is cut there (``overflow`` counts what
 did not fit).
@@ -68,6 +75,14 @@ NEIGHBOURS = 32
 TRIANGLES = 32
 #: at most this many contacts a particle takes part in as a triangle's corner
 CORNERS = 64
+#: as fractions of the margin (see `_decide`): the passes' own corrections in a step are taken
+#: to be at most SLACK; the lists are rebuilt when the particles have moved REBUILD since the
+#: build; the passes look only at the contacts within NEAR of touching, marked again when the
+#: particles have moved REMARK since the marking
+SLACK = 1 / 16
+REBUILD = 1 / 2 - SLACK
+NEAR = 1 / 4
+REMARK = NEAR / 2 - SLACK
 
 
 class SelfCollisionParams(BaseModel):
@@ -79,8 +94,8 @@ class SelfCollisionParams(BaseModel):
         0.3, description="Coulomb friction coefficient of the contacts: the sliding removed in a step is at "
                          "most this times the normal push")
     margin: Annotated[float, Strict(), Field(gt=0)] | None = Field(
-        None, description="added to the thickness for the contact lists [m]: they are rebuilt when a particle "
-                          "has moved a quarter of it; default: a quarter of the thickness")
+        None, description="added to the thickness for the contact lists [m]: they are rebuilt when the "
+                          "particles have moved 7/16 of it relative to each other; default: half the thickness")
 
 
 @ti.func
@@ -127,7 +142,7 @@ class SelfCollision(Constraint):
     def __init__(self, thickness: float, friction: float = 0.3, margin: float | None = None):
         params = SelfCollisionParams(thickness=thickness, friction=friction, margin=margin)
         self.thickness, self.friction = params.thickness, params.friction
-        self.margin = 0.25 * params.thickness if params.margin is None else params.margin
+        self.margin = 0.5 * params.thickness if params.margin is None else params.margin
 
     def bind(self, system, method: str = "jacobi", omega: float = 1.0) -> None:
         # contacts are not over-relaxed: an overshoot would throw the particle off the layer,
@@ -155,14 +170,29 @@ class SelfCollision(Constraint):
         self.active_count = ti.field(ti.i32, ())
         #: candidates that did not fit in a particle's lists, summed over the run
         self.overflow = ti.field(ti.i32, ())
-        #: the positions at the last build of the lists, the largest move since [m^2], and the builds so far
+        #: the positions at the last build of the lists and at the last marking of the near
+        #: contacts, the builds and markings so far
         self.x_built = ti.Vector.field(3, dtype, n)
-        self._moved = ti.field(dtype, ())
+        self.x_marked = ti.Vector.field(3, dtype, n)
+        self._bases = (self.x_built, self.x_marked)
         self.builds = ti.field(ti.i32, ())
-        runtime.write(lambda: self.x_built.fill(1e30))   # the first step builds
+        self.marks = ti.field(ti.i32, ())
+        #: (in parallel) the span of the moves since the build ([0:3] least, [3:6] largest) and
+        #: since the marking ([6:12]); the largest moves about the span's middle [m^2]; and this
+        #: step's decisions (rebuild the lists, mark the near contacts again)
+        self._span = ti.field(dtype, 12)
+        self._moved = ti.field(dtype, 2)
+        self._rebuild = ti.field(ti.i32, ())
+        self._remark = ti.field(ti.i32, ())
+        self._stale = ti.field(ti.i32, ())   # 1: build at the next step whatever the moves
+        runtime.write(lambda: self._stale.fill(1))
         self._bind_joined(system)
         self._bind_triangles(system)
         self._bind_near(system)
+
+    def reset(self) -> None:
+        """The next step builds the lists afresh."""
+        self._stale.fill(1)
 
     def _bind_joined(self, system) -> None:
         # the particles each one shares a spring with (CSR): those pairs are never in contact
@@ -274,8 +304,13 @@ class SelfCollision(Constraint):
         #: each particle-triangle contact's push or friction, and its barycentric weights (zero: not touching)
         self.face_value = ti.Vector.field(3, system.dtype, self.triangles.shape)
         self.face_weights = ti.Vector.field(3, system.dtype, self.triangles.shape)
-        self.face_near = ti.field(ti.i32, self.triangles.shape)   # within margin / 4 of touching at the first pass
-        self.passes = ti.field(ti.i32, ())                         # relaxation passes so far in the step
+        #: within `margin / 4` of touching at the last marking, and (serially) those contacts in a
+        #: list of codes `point * TRIANGLES + slot`, in index order
+        self.face_near = ti.field(ti.i32, self.triangles.shape)
+        #: the barycentric weights of each near contact's nearest point when the step's passes began
+        self.bary = ti.Vector.field(3, system.dtype, self.triangles.shape)
+        self.close = ti.field(ti.i32, n * self.triangles.shape[1])
+        self.close_count = ti.field(ti.i32, ())
         if self.n_triangles:
             runtime.write(lambda: self._load_triangles(corners, place, tri_place.astype(np.int32), tri_edges))
 
@@ -346,95 +381,199 @@ class SelfCollision(Constraint):
 
     @ti.func
     def start(self, dt):
-        # the lists are rebuilt only when some particle has moved a quarter of the margin since the
-        # last build (a Verlet list: every pair that can touch within the step is still listed)
         s = self.system
-        self._moved[None] = 0.0
         ti.loop_config(serialize=s.serial)
         for p in range(s.n):
-            ti.atomic_max(self._moved[None], (s.x[p] - self.x_built[p]).norm_sqr())
             self.pushed[p] = 0.0
-            if p == 0:
-                self.passes[None] = 0
-        rebuild = ti.static((0.25 * self.margin) ** 2)
-        # (the condition sits inside each loop: a loop under an `if` would not run in parallel)
+
+    @ti.func
+    def _decide(self):
+        # how far the particles have moved since the build and since the marking, about the
+        # middle of the span of those moves (a common translation changes no distance), at the
+        # positions the passes start from (this step's integration counted in). A point and a
+        # triangle moved D each have come 2 D nearer, and the passes may bring them 2 SLACK
+        # nearer still: the lists (within the margin) hold while 2 (REBUILD + SLACK) <= 1, the
+        # near contacts (within NEAR) while 2 (REMARK + SLACK) <= NEAR.
+        s = self.system
+        if ti.static(s.serial):
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                low = ti.Vector([1e30] * 6, s.dtype)   # both spans in one vector: since the build, the marking
+                high = -low
+                for p in range(s.n):
+                    d = self._moves(p)
+                    low, high = ti.min(low, d), ti.max(high, d)
+                middle, moved = 0.5 * (low + high), ti.Vector.zero(s.dtype, 2)
+                for p in range(s.n):
+                    d = self._moves(p) - middle
+                    moved = ti.max(moved, ti.Vector([d[0] ** 2 + d[1] ** 2 + d[2] ** 2, d[3] ** 2 + d[4] ** 2 + d[5] ** 2]))
+                self._moved[0], self._moved[1] = moved[0], moved[1]
+        else:
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                for since, a in ti.static(ti.ndrange(2, 3)):
+                    self._span[6 * since + a], self._span[6 * since + 3 + a] = 1e30, -1e30
+                self._moved[0], self._moved[1] = 0.0, 0.0
+            for p in range(s.n):
+                for since in ti.static(range(2)):
+                    d = s.x[p] - self._bases[since][p]
+                    for a in ti.static(range(3)):
+                        ti.atomic_min(self._span[6 * since + a], d[a])
+                        ti.atomic_max(self._span[6 * since + 3 + a], d[a])
+            for p in range(s.n):
+                for since in ti.static(range(2)):
+                    d = s.x[p] - self._bases[since][p]
+                    middle = ti.Vector([self._span[6 * since + a] + self._span[6 * since + 3 + a]
+                                        for a in ti.static(range(3))]) * 0.5
+                    ti.atomic_max(self._moved[since], (d - middle).norm_sqr())
+        ti.loop_config(serialize=True)
+        for _ in range(1):
+            rebuild = self._stale[None] > 0 or self._moved[0] > ti.static((REBUILD * self.margin) ** 2)
+            self._rebuild[None] = ti.cast(rebuild, ti.i32)
+            self._remark[None] = ti.cast(rebuild or self._moved[1] > ti.static((REMARK * self.margin) ** 2), ti.i32)
+            self._stale[None] = 0
+
+    @ti.func
+    def _moves(self, p):
+        # p's move since the build and since the marking, in one vector
+        d, e = self.system.x[p] - self.x_built[p], self.system.x[p] - self.x_marked[p]
+        return ti.Vector([d[0], d[1], d[2], e[0], e[1], e[2]])
+
+    @ti.func
+    def prepare(self, dt):
+        """Rebuilds the lists when the particles have moved too far for them, and marks the
+        contacts near touching, at the positions the passes start from (see `_decide`)."""
+        s = self.system
+        self._decide()
+        # (each loop's range is zero when there is nothing to build: a loop under an `if` would
+        # not run in parallel)
         if ti.static(self.has_loose):
             ti.loop_config(serialize=s.serial)
-            for b in range(self.buckets):
-                if self._moved[None] > rebuild:
-                    self.bucket_count[b] = 0
+            for b in range(self.buckets * self._rebuild[None]):
+                self.bucket_count[b] = 0
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=s.serial)
-            for b in range(self.entry_buckets):
-                if self._moved[None] > rebuild:
-                    self.entry_count[b] = 0
+            for b in range(self.entry_buckets * self._rebuild[None]):
+                self.entry_count[b] = 0
         ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
-            if self._moved[None] > rebuild:
-                self.x_built[p] = s.x[p]
-                if ti.static(self.has_loose):
-                    self.cell_of[p] = ti.floor(s.x[p] / self.cell, ti.i32)
+        for p in range(s.n * self._rebuild[None]):
+            self.x_built[p] = s.x[p]
+            if ti.static(self.has_loose):
+                self.cell_of[p] = ti.floor(s.x[p] / self.cell, ti.i32)
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=s.serial)
-            for t in range(self.n_triangles):
-                if self._moved[None] > rebuild:
-                    k = self.corners[t]
-                    a, b, c = s.x[k[0]], s.x[k[1]], s.x[k[2]]
-                    self.box_min[t], self.box_max[t] = ti.min(a, b, c), ti.max(a, b, c)
-                    # (a box over more than 4 cells along an axis, a triangle stretched to three
-                    # times the largest at the start, torn loose, is cut there: `overflow` counts it)
-                    low = ti.floor(self.box_min[t] / self.tri_cell, ti.i32)
-                    high = ti.floor(self.box_max[t] / self.tri_cell, ti.i32)
-                    if (high - low > 3).any():
-                        ti.atomic_add(self.overflow[None], 1)
-                        high = ti.min(high, low + 3)
-                    self.box_low[t], self.box_high[t] = low, high
+            for t in range(self.n_triangles * self._rebuild[None]):
+                k = self.corners[t]
+                a, b, c = s.x[k[0]], s.x[k[1]], s.x[k[2]]
+                self.box_min[t], self.box_max[t] = ti.min(a, b, c), ti.max(a, b, c)
+                # (a box over more than 4 cells along an axis, a triangle stretched to three
+                # times the largest at the start, torn loose, is cut there: `overflow` counts it)
+                low = ti.floor(self.box_min[t] / self.tri_cell, ti.i32)
+                high = ti.floor(self.box_max[t] / self.tri_cell, ti.i32)
+                if (high - low > 3).any():
+                    ti.atomic_add(self.overflow[None], 1)
+                    high = ti.min(high, low + 3)
+                self.box_low[t], self.box_high[t] = low, high
         # counting sorts of the particles and the triangles into their buckets (serial fill: a fixed order)
         ti.loop_config(serialize=True)
-        for _ in range(1):
-            if self._moved[None] > rebuild:
-                if ti.static(self.has_loose):
-                    for p in range(s.n):
-                        self.bucket_count[self._bucket(self.cell_of[p])] += 1
-                    self._prefix(self.bucket_count, self.bucket_start, self.buckets)
-                    for p in range(s.n):
-                        b = self._bucket(self.cell_of[p])
-                        self.sorted[self.bucket_start[b] + self.bucket_count[b]] = p
-                        self.sorted_key[self.bucket_start[b] + self.bucket_count[b]] = self._key(self.cell_of[p])
-                        self.bucket_count[b] += 1
-                if ti.static(self.n_triangles > 0):
-                    # (counted here, not with atomics in a parallel loop: on Vulkan those lost counts)
-                    for t in range(self.n_triangles):
-                        low, size = self.box_low[t], self.box_high[t] - self.box_low[t] + 1
-                        for i in range(size[0] * size[1] * size[2]):
-                            self.entry_count[self._entry_bucket(self._box_cell(low, size, i))] += 1
-                    self._prefix(self.entry_count, self.entry_start, self.entry_buckets)
-                    for t in range(self.n_triangles):
-                        low, high = self.box_low[t], self.box_high[t]
-                        size = high - low + 1
-                        for i in range(size[0] * size[1] * size[2]):
-                            c = self._box_cell(low, size, i)
-                            b = self._entry_bucket(c)
-                            e = self.entry_start[b] + self.entry_count[b]
-                            self.entry_count[b] += 1
-                            if e < self.entry_capacity:
-                                lowest = ti.cast(c == low, ti.i32)
-                                self.entry_key[e] = self._key(c)
-                                self.entry_code[e] = 8 * t + lowest[0] + 2 * lowest[1] + 4 * lowest[2]
-                self.builds[None] += 1
-        self._gather(rebuild)
+        for _ in range(self._rebuild[None]):
+            if ti.static(self.has_loose):
+                for p in range(s.n):
+                    self.bucket_count[self._bucket(self.cell_of[p])] += 1
+                self._prefix(self.bucket_count, self.bucket_start, self.buckets)
+                for p in range(s.n):
+                    b = self._bucket(self.cell_of[p])
+                    self.sorted[self.bucket_start[b] + self.bucket_count[b]] = p
+                    self.sorted_key[self.bucket_start[b] + self.bucket_count[b]] = self._key(self.cell_of[p])
+                    self.bucket_count[b] += 1
+            if ti.static(self.n_triangles > 0):
+                # (counted here, not with atomics in a parallel loop: on Vulkan those lost counts)
+                for t in range(self.n_triangles):
+                    low, size = self.box_low[t], self.box_high[t] - self.box_low[t] + 1
+                    for i in range(size[0] * size[1] * size[2]):
+                        self.entry_count[self._entry_bucket(self._box_cell(low, size, i))] += 1
+                self._prefix(self.entry_count, self.entry_start, self.entry_buckets)
+                for t in range(self.n_triangles):
+                    low, high = self.box_low[t], self.box_high[t]
+                    size = high - low + 1
+                    for i in range(size[0] * size[1] * size[2]):
+                        c = self._box_cell(low, size, i)
+                        b = self._entry_bucket(c)
+                        e = self.entry_start[b] + self.entry_count[b]
+                        self.entry_count[b] += 1
+                        if e < self.entry_capacity:
+                            lowest = ti.cast(c == low, ti.i32)
+                            self.entry_key[e] = self._key(c)
+                            self.entry_code[e] = 8 * t + lowest[0] + 2 * lowest[1] + 4 * lowest[2]
+            self.builds[None] += 1
+        self._gather()
         if ti.static(self.n_triangles > 0):
-            self._gather_corners(rebuild)
+            self._gather_corners()
         # the particles with a candidate contact, in index order: the passes look at these alone
         ti.loop_config(serialize=True)
-        for _ in range(1):
-            if self._moved[None] > rebuild:
+        for _ in range(self._rebuild[None]):
+            count = 0
+            for p in range(s.n):
+                if self.neighbour_count[p] + self.triangle_count[p] + self.corner_count[p] > 0:
+                    self.active[count] = p
+                    count += 1
+            self.active_count[None] = count
+        self._mark()
+
+    @ti.func
+    def _mark(self):
+        # the contacts near touching, for the passes: marked again after a build, or when the
+        # particles have moved REMARK times the margin since the last marking
+        s = self.system
+        ti.loop_config(serialize=s.serial)
+        for p in range(s.n * self._remark[None]):
+            self.x_marked[p] = s.x[p]
+        if ti.static(self.n_triangles > 0):
+            ti.loop_config(serialize=s.serial)
+            for i in range(self.active_count[None] * self._remark[None]):
+                p = self.active[i]
+                for slot in range(self.triangle_count[p]):
+                    depth = self._face_of(p, self.triangles[p, slot], s.x)[3]
+                    self.face_near[p, slot] = ti.cast(depth > -NEAR * self.margin, ti.i32)
+                    self.face_weights[p, slot] = ti.Vector.zero(s.dtype, 3)
+        ti.loop_config(serialize=True)
+        for _ in range(self._remark[None]):
+            if ti.static(s.serial and self.n_triangles > 0):   # the serial passes' list of them
                 count = 0
-                for p in range(s.n):
-                    if self.neighbour_count[p] + self.triangle_count[p] + self.corner_count[p] > 0:
-                        self.active[count] = p
-                        count += 1
-                self.active_count[None] = count
+                for i in range(self.active_count[None]):
+                    p = self.active[i]
+                    for slot in range(self.triangle_count[p]):
+                        if self.face_near[p, slot]:
+                            self.close[count] = p * TRIANGLES + slot
+                            count += 1
+                self.close_count[None] = count
+            self.marks[None] += 1
+        if ti.static(self.n_triangles > 0):
+            self._fix_weights()
+
+    @ti.func
+    def _fix_weights(self):
+        # each near contact's nearest point on its triangle as the passes begin: the passes and
+        # friction of the step push along the line to it (PBD's contact fixed for the step, so
+        # the closest-point search runs once a step, not once a pass)
+        s = self.system
+        if ti.static(s.serial):
+            ti.loop_config(serialize=True)
+            for i in range(self.close_count[None]):
+                p, slot = self.close[i] // TRIANGLES, self.close[i] % TRIANGLES
+                self._fix_weight(p, slot)
+        else:
+            for i in range(self.active_count[None]):
+                p = self.active[i]
+                for slot in range(self.triangle_count[p]):
+                    if self.face_near[p, slot]:
+                        self._fix_weight(p, slot)
+
+    @ti.func
+    def _fix_weight(self, p, slot):
+        x = ti.static(self.system.x)
+        k = self.corners[self.triangles[p, slot]]
+        self.bary[p, slot] = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
 
     @ti.func
     def _box_cell(self, low, size, i):
@@ -451,7 +590,7 @@ class SelfCollision(Constraint):
         start[buckets] = total
 
     @ti.func
-    def _gather(self, rebuild: ti.template()):
+    def _gather(self):
         # each particle's candidates for the step, joined by no spring: the particles within
         # thickness + margin at the build, and the triangles as near (a list is capped; `overflow`
         # counts what did not fit)
@@ -459,63 +598,61 @@ class SelfCollision(Constraint):
         x = ti.static(s.x)
         reach = ti.static(self.thickness + self.margin)
         ti.loop_config(serialize=s.serial)
-        for p in range(s.n):
-            if self._moved[None] > rebuild:
-                xp = x[p]
-                query_low = ti.floor((xp - reach) / self.cell, ti.i32)
-                tri_low = ti.floor((xp - reach) / self.tri_cell, ti.i32)
-                count, found = 0, 0
-                for i in range(self.near_start[p], self.near_start[p + 1]):   # partners on p's cloth
-                    q = self.near[i]
-                    if (x[q] - xp).norm_sqr() < reach * reach:
-                        self._list_neighbour(p, q, count)
-                        count += 1
-                for o in ti.static(range(8)):
-                    if ti.static(self.has_loose):   # pairs with a particle on no cloth
-                        c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
-                        key = self._key(c)
-                        b = self._bucket(c)
-                        for k in range(self.bucket_start[b], self.bucket_start[b + 1]):
-                            q = self.sorted[k]
-                            # (a bucket holds every cell hashed to it: only the particles of cell c count)
-                            if q != p and self.sorted_key[k] == key and self.loose[p] + self.loose[q] > 0:
-                                if (x[q] - xp).norm_sqr() < reach * reach:
-                                    if not self._joined(p, q):
-                                        self._list_neighbour(p, q, count)
-                                        count += 1
-                    if ti.static(self.n_triangles > 0):
-                        c = tri_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
-                        key = self._key(c)
-                        b = self._entry_bucket(c)
-                        # once per triangle: from the lowest cell shared by its box and the query
-                        # (c = max(box low, query low): along an axis where c is above the query's
-                        # lowest cell, c must be the box's lowest)
-                        upper = ti.static((o // 4) + 2 * (o // 2 % 2) + 4 * (o % 2))
-                        for e in range(self.entry_start[b], ti.min(self.entry_start[b + 1], self.entry_capacity)):
-                            code = self.entry_code[e]
-                            # (nested ifs: `and` does not short-circuit in a kernel)
-                            if self.entry_key[e] == key and code & upper == upper:
-                                t = code >> 3
-                                if not self._skips(p, t):
-                                    # only a box within reach can hold a point within reach
-                                    outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
-                                    if outside.norm_sqr() < reach * reach:
-                                        # (a point within the reach: depth above -margin)
-                                        if self._face_of(p, t, x)[3] > -self.margin:
-                                            if found < TRIANGLES:
-                                                self.triangles[p, found] = t
-                                            found += 1
-                self.neighbour_count[p] = ti.min(count, NEIGHBOURS)
-                self.triangle_count[p] = ti.min(found, TRIANGLES)
-                if count > NEIGHBOURS or found > TRIANGLES:   # (one atomic a particle, after its loops)
-                    ti.atomic_add(self.overflow[None], ti.max(count - NEIGHBOURS, 0) + ti.max(found - TRIANGLES, 0))
+        for p in range(s.n * self._rebuild[None]):
+            xp = x[p]
+            query_low = ti.floor((xp - reach) / self.cell, ti.i32)
+            tri_low = ti.floor((xp - reach) / self.tri_cell, ti.i32)
+            count, found = 0, 0
+            for i in range(self.near_start[p], self.near_start[p + 1]):   # partners on p's cloth
+                q = self.near[i]
+                if (x[q] - xp).norm_sqr() < reach * reach:
+                    self._list_neighbour(p, q, count)
+                    count += 1
+            for o in ti.static(range(8)):
+                if ti.static(self.has_loose):   # pairs with a particle on no cloth
+                    c = query_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
+                    key = self._key(c)
+                    b = self._bucket(c)
+                    for k in range(self.bucket_start[b], self.bucket_start[b + 1]):
+                        q = self.sorted[k]
+                        # (a bucket holds every cell hashed to it: only the particles of cell c count)
+                        if q != p and self.sorted_key[k] == key and self.loose[p] + self.loose[q] > 0:
+                            if (x[q] - xp).norm_sqr() < reach * reach:
+                                if not self._joined(p, q):
+                                    self._list_neighbour(p, q, count)
+                                    count += 1
+                if ti.static(self.n_triangles > 0):
+                    c = tri_low + ti.Vector([o // 4, o // 2 % 2, o % 2])
+                    key = self._key(c)
+                    b = self._entry_bucket(c)
+                    # once per triangle: from the lowest cell shared by its box and the query
+                    # (c = max(box low, query low): along an axis where c is above the query's
+                    # lowest cell, c must be the box's lowest)
+                    upper = ti.static((o // 4) + 2 * (o // 2 % 2) + 4 * (o % 2))
+                    for e in range(self.entry_start[b], ti.min(self.entry_start[b + 1], self.entry_capacity)):
+                        code = self.entry_code[e]
+                        # (nested ifs: `and` does not short-circuit in a kernel)
+                        if self.entry_key[e] == key and code & upper == upper:
+                            t = code >> 3
+                            if not self._skips(p, t):
+                                # only a box within reach can hold a point within reach
+                                outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
+                                if outside.norm_sqr() < reach * reach:
+                                    # (a point within the reach: depth above -margin)
+                                    if self._face_of(p, t, x)[3] > -self.margin:
+                                        if found < TRIANGLES:
+                                            self.triangles[p, found] = t
+                                        found += 1
+            self.neighbour_count[p] = ti.min(count, NEIGHBOURS)
+            self.triangle_count[p] = ti.min(found, TRIANGLES)
+            if count > NEIGHBOURS or found > TRIANGLES:   # (one atomic a particle, after its loops)
+                ti.atomic_add(self.overflow[None], ti.max(count - NEIGHBOURS, 0) + ti.max(found - TRIANGLES, 0))
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=True)
-            for _ in range(1):   # entries beyond the capacity (a triangle larger than a cell)
-                if self._moved[None] > rebuild:
-                    spill = self.entry_start[self.entry_buckets] - self.entry_capacity
-                    if spill > 0:
-                        self.overflow[None] += spill
+            for _ in range(self._rebuild[None]):   # entries beyond the capacity (a triangle larger than a cell)
+                spill = self.entry_start[self.entry_buckets] - self.entry_capacity
+                if spill > 0:
+                    self.overflow[None] += spill
 
     @ti.func
     def _list_neighbour(self, p, q, count):
@@ -524,41 +661,47 @@ class SelfCollision(Constraint):
             self.neighbours[p, count] = q
 
     @ti.func
-    def _gather_corners(self, rebuild: ti.template()):
+    def _gather_corners(self):
         # each corner's contacts: a serial pass over the lists, so each corner's are in the order
         # of their codes (and no atomics: on Vulkan appending with them lost entries)
         s = self.system
         ti.loop_config(serialize=True)
-        for _ in range(1):
-            if self._moved[None] > rebuild:
-                for p in range(s.n):
-                    self.corner_count[p] = 0
-                for p in range(s.n):
-                    for slot in range(self.triangle_count[p]):
-                        k = self.corners[self.triangles[p, slot]]
-                        for corner in ti.static(range(3)):
-                            at = self.corner_count[k[corner]]
-                            if at < CORNERS:
-                                self.as_corner[k[corner], at] = (p * TRIANGLES + slot) * 4 + corner
-                                self.corner_count[k[corner]] += 1
-                            else:
-                                self.overflow[None] += 1
+        for _ in range(self._rebuild[None]):
+            for p in range(s.n):
+                self.corner_count[p] = 0
+            for p in range(s.n):
+                for slot in range(self.triangle_count[p]):
+                    k = self.corners[self.triangles[p, slot]]
+                    for corner in ti.static(range(3)):
+                        at = self.corner_count[k[corner]]
+                        if at < CORNERS:
+                            self.as_corner[k[corner], at] = (p * TRIANGLES + slot) * 4 + corner
+                            self.corner_count[k[corner]] += 1
+                        else:
+                            self.overflow[None] += 1
 
     # -- the contacts -------------------------------------------------------------------
 
     @ti.func
     def _face(self, point, slot, x: ti.template()):
-        """The contact of ``point`` with its candidate triangle ``slot`` (see `_face_of`)."""
-        return self._face_of(point, self.triangles[point, slot], x)
+        """The contact of ``point`` with its candidate triangle ``slot`` in this step's passes:
+        at the barycentric weights of its nearest point when the passes began (``bary``, see
+        `_fix_weights`), as the passes and friction see it (see `_contact`)."""
+        return self._contact(point, self.corners[self.triangles[point, slot]], self.bary[point, slot], x)
 
     @ti.func
     def _face_of(self, point, t, x: ti.template()):
-        """The contact of ``point`` with triangle ``t``: its corners, their barycentric weights,
-        the normal, the depth ``h - |x_p - y|`` and ``1 / (w_p + sum b^2 w)``."""
-        w = ti.static(self.system.inv_mass)
+        """The contact of ``point`` with triangle ``t`` at its nearest point now (see `_contact`)."""
         k = self.corners[t]
+        return self._contact(point, k, closest_on_triangle(x[point], x[k[0]], x[k[1]], x[k[2]], self.system.dtype), x)
+
+    @ti.func
+    def _contact(self, point, k, b, x: ti.template()):
+        """The contact of ``point`` with the point ``sum b_k x_k`` of the triangle of corners ``k``:
+        the corners, the weights ``b``, the normal, the depth ``h - |x_p - y|`` and
+        ``1 / (w_p + sum b^2 w)``."""
+        w = ti.static(self.system.inv_mass)
         xp = x[point]
-        b = closest_on_triangle(xp, x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
         d = xp - (b[0] * x[k[0]] + b[1] * x[k[1]] + b[2] * x[k[2]])
         dist = d.norm()
         normal = d / dist if dist > 0 else ti.Vector.zero(self.system.dtype, 3)
@@ -568,21 +711,16 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _faces(self, mode: ti.template(), x_start: ti.template()):
-        """Parallel passes: each particle-triangle contact once, into ``face_value`` (see
-        `_face_value`) and ``face_weights`` (the barycentric ``b``; zero for a contact not
-        touching), for `_contacts` to gather. The first pass of a step looks at every candidate
-        and marks those within ``margin / 4`` of touching; the other passes and friction look at
-        those alone (a pass moves a particle far less; the next step looks at all again)."""
+        """Parallel passes: each particle-triangle contact near touching (see `_mark`) once, into
+        ``face_value`` (see `_face_value`) and ``face_weights`` (the barycentric ``b``; zero for
+        a contact not touching), for `_contacts` to gather."""
         s = self.system
-        first = self.passes[None] == 0 and ti.static(mode == 0)
         ti.loop_config(serialize=s.serial)
         for i in range(self.active_count[None]):
             p = self.active[i]
             for slot in range(self.triangle_count[p]):
-                if first or self.face_near[p, slot]:
+                if self.face_near[p, slot]:
                     k, b, normal, depth, inverse = self._face(p, slot, s.x)
-                    if first:
-                        self.face_near[p, slot] = ti.cast(depth > -0.25 * self.margin, ti.i32)
                     value = ti.Vector.zero(s.dtype, 3)
                     if self._touching(mode, depth, inverse):
                         value = self._face_value(mode, p, k, b, normal, depth, inverse, x_start)
@@ -649,7 +787,7 @@ class SelfCollision(Constraint):
             sign = ti.static(1.0 if mode == 0 else -1.0)   # the push moves the point out; friction against its sliding
             for slot in range(self.triangle_count[p]):     # p against a triangle
                 if ti.static(mode == 2):
-                    total[0] += ti.max(self._face(p, slot, s.x)[3] - total[0], 0.0)
+                    total[0] += ti.max(self._face_of(p, self.triangles[p, slot], s.x)[3] - total[0], 0.0)
                 elif self.face_weights[p, slot].sum() > 0:
                     value = sign * w[p] * self.face_value[p, slot]
                     total += ti.Vector([value[0], value[1], value[2], 1.0])
@@ -670,33 +808,29 @@ class SelfCollision(Constraint):
         sums as `_faces` and `_contacts` gather, with no per-contact records or corner lists."""
         s = self.system
         x, w = ti.static(s.x, s.inv_mass)
-        first = self.passes[None] == 0 and ti.static(mode == 0)
         sign = ti.static(1.0 if mode == 0 else -1.0)
         ti.loop_config(serialize=True)
         for i in range(self.active_count[None]):
             p = self.active[i]
             self.dx[p], self.hits[p] = ti.Vector.zero(s.dtype, 3), 0
-        ti.loop_config(serialize=True)
-        for i in range(self.active_count[None]):
-            p = self.active[i]
-            pairs = self._pairs(p, mode, x_start)
-            self.dx[p] += ti.Vector([pairs[0], pairs[1], pairs[2]])
-            self.hits[p] += ti.cast(pairs[3], ti.i32)
-            if ti.static(self.n_triangles > 0):
-                for slot in range(self.triangle_count[p]):
-                    if first or self.face_near[p, slot]:
-                        k, b, normal, depth, inverse = self._face(p, slot, x)
-                        if first:
-                            self.face_near[p, slot] = ti.cast(depth > -0.25 * self.margin, ti.i32)
-                        if self._touching(mode, depth, inverse):
-                            value = sign * self._face_value(mode, p, k, b, normal, depth, inverse, x_start)
-                            self.dx[p] += w[p] * value
-                            self.hits[p] += 1
-                            for c in ti.static(range(3)):
-                                share = b[c] * w[k[c]]
-                                if share > 0:
-                                    self.dx[k[c]] -= share * value
-                                    self.hits[k[c]] += 1
+            if self.neighbour_count[p] > 0:
+                pairs = self._pairs(p, mode, x_start)
+                self.dx[p] += ti.Vector([pairs[0], pairs[1], pairs[2]])
+                self.hits[p] += ti.cast(pairs[3], ti.i32)
+        if ti.static(self.n_triangles > 0):
+            ti.loop_config(serialize=True)
+            for i in range(self.close_count[None]):   # the contacts near touching, in index order
+                p, slot = self.close[i] // TRIANGLES, self.close[i] % TRIANGLES
+                k, b, normal, depth, inverse = self._face(p, slot, x)
+                if self._touching(mode, depth, inverse):
+                    value = sign * self._face_value(mode, p, k, b, normal, depth, inverse, x_start)
+                    self.dx[p] += w[p] * value
+                    self.hits[p] += 1
+                    for c in ti.static(range(3)):
+                        share = b[c] * w[k[c]]
+                        if share > 0:
+                            self.dx[k[c]] -= share * value
+                            self.hits[k[c]] += 1
 
     # -- the contract -------------------------------------------------------------------
 
@@ -725,7 +859,6 @@ class SelfCollision(Constraint):
                 p = self.active[i]
                 s.x[p] += self.dx[p]
                 self.pushed[p] += self.dx[p].norm()
-        self.passes[None] += 1
 
     @ti.func
     def finish(self, dt, x_start: ti.template()):

@@ -7,7 +7,7 @@ One step of a :class:`~sandbox.Simulation` is the recipe
 2. **integrate**: the integrator advances ``x`` and ``v`` (forces, including
    any repulsion :class:`~sandbox.forces.ForceTerm`, are seen by every stage);
 3. **project**: the positions after the step, ``x_free``, are moved onto the
-   constraints by iterated relaxation (every constraint, in scene order,
+   constraints (each first prepares for the passes, seeing ``x_free``) by iterated relaxation (every constraint, in scene order,
    obstacle collision last, ``iterations`` times or until the residual is below
    the tolerance), then friction;
 4. **fix velocities**: ``v += (x - x_free) / h``, with the integrator's position step ``h``
@@ -60,6 +60,9 @@ class Constraint:
 
        - ``start(dt)``: before the integrator's step (clear per-step records;
          moving obstacles read ``system.kinematics``);
+       - ``prepare(dt)``: optionally, after the integrator and the pins, before the first
+         pass: ``system.x`` holds the free positions (a search structure built from where
+         the particles are about to be projected);
        - ``relax(dt)``: ONE relaxation pass moving ``system.x`` towards the
          constraint, race-free (colour the constraints, or gather Jacobi
          corrections per particle) so results are the same bit for bit, run
@@ -74,8 +77,8 @@ class Constraint:
 
        or as Python-level methods that launch their own kernels (slow: the
        simulation then runs every step from Python): ``begin_step(system, t,
-       dt)``, ``project(system, dt)`` (one pass), ``finish_step(system, dt,
-       x_start)``, ``residual(system)``.
+       dt)``, ``prepare_step(system, dt)`` (optional), ``project(system, dt)`` (one
+       pass), ``finish_step(system, dt, x_start)``, ``residual(system)``.
     6. Optionally, a constraint whose projection of a particle reads and moves that particle
        alone (an obstacle) sets ``particle_local = True`` and offers the ``ti.func`` s
        ``relax_particle(p, dt)`` (one pass, for particle ``p``) and ``finish_particle(p, dt,
@@ -119,6 +122,10 @@ class Constraint:
         pass
 
     @ti.func
+    def prepare(self, dt):
+        pass
+
+    @ti.func
     def relax(self, dt):
         pass
 
@@ -137,6 +144,11 @@ class Constraint:
         if self.fused:
             self._start(dt)
 
+    def prepare_step(self, system, dt: float) -> None:
+        """Called after the integrator's step, before the first pass."""
+        if self.fused:
+            self._prepare(dt)
+
     def project(self, system, dt: float) -> None:
         """One relaxation pass towards the constraint."""
         if self.fused:
@@ -154,6 +166,10 @@ class Constraint:
     @ti.kernel
     def _start(self, dt: float):
         self.start(dt)
+
+    @ti.kernel
+    def _prepare(self, dt: float):
+        self.prepare(dt)
 
     @ti.kernel
     def _relax(self, dt: float):
@@ -253,6 +269,12 @@ class ConstraintSolver:
             c.start(dt)
 
     @ti.func
+    def prepare(self, dt):
+        """After the integrator and the pins, before the first pass."""
+        for c in ti.static(self.constraints):
+            c.prepare(dt)
+
+    @ti.func
     def relax(self, dt):
         """One pass over every constraint, in order."""
         for c in ti.static(self.constraints):
@@ -279,6 +301,7 @@ class ConstraintSolver:
     def project_local(self, dt, iterations):
         """Every pass, friction and the velocity fix of particle-local constraints, particle by particle."""
         x, v = ti.static(self.system.x, self.system.v)
+        self.prepare(dt)
         ti.loop_config(serialize=self.system.serial)
         for p in range(self.system.n):
             free = x[p]
@@ -301,12 +324,14 @@ class ConstraintSolver:
     @ti.func
     def _project_passes(self, dt, iterations, tolerance):
         copy(self.system.x, self.x_free, self.system.serial)
+        self.prepare(dt)
         used = 0
         for _ in range(iterations):
             self.relax(dt)
             used += 1
-            if tolerance > 0 and self.worst() <= tolerance:
-                break
+            if tolerance > 0:   # (nested: `and` does not short-circuit in a kernel, and worst() is a loop)
+                if self.worst() <= tolerance:
+                    break
         self._used[None] = used
         self.finish(dt)
 
@@ -327,6 +352,8 @@ class ConstraintSolver:
     def project(self, system, dt: float) -> None:
         """Every pass from Python, stopping early at the tolerance; then friction and the velocity fix."""
         copy_fields(system.x, self.x_free, system.serial)
+        for constraint in self.constraints:
+            constraint.prepare_step(system, dt)
         for k in range(self.iterations):
             for constraint in self.constraints:
                 constraint.project(system, dt)

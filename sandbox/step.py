@@ -12,7 +12,7 @@ the plugin lists), the step recipe of :mod:`sandbox.constraint`:
 4. the integrator's plan (its :class:`~sandbox.Evaluate` stages expand into
    the system's force loops: springs, gravity, drag and every force term);
 5. pins exactly to ``x(t + dt)``;
-6. relaxation passes, friction and the velocity fix;
+6. each constraint prepares, relaxation passes, friction and the velocity fix;
 7. a dragged particle to its place on the hand's path.
 
 **Frame mode** (the CPU, systems up to
@@ -102,6 +102,7 @@ class CompiledStep:
         self._integrate(poses, k, t, dt)
         if ti.static(self.has_constraints and not self.solver.particle_local):
             copy(self.system.x, self.solver.x_free, self.system.serial)
+            self.solver.prepare(self.integrator.position_step(dt))
         if ti.static(not self.has_constraints):
             if hand >= 0:
                 self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)

@@ -5,9 +5,9 @@
 # ground in 1.5 s while it moves 0.3 m sideways, so the cloth buckles and
 # folds onto itself in layers. Self-collision keeps every particle 4 cm
 # from the cloth's triangles and from the particles it shares no spring with
-# (contact lists from hashed grids, rebuilt when a particle has moved 2.5 mm),
-# with Coulomb friction between the layers, so the folds pile up instead of
-# passing through each other.
+# (contact lists from hashed grids, rebuilt when the particles have moved
+# 8.75 mm relative to each other), with Coulomb friction between the layers,
+# so the folds pile up instead of passing through each other.
 #
 # Try: drop the self_collision entry (the layers sink into each other and
 # the heap flattens); thickness: 0.02 (thinner layers, less than half the

@@ -75,7 +75,7 @@ def test_step_mode_gives_the_same_run(heap):
     frame = parallel.positions()
     assert np.abs(frame - sim.positions()).max() < 1e-5
     serial_lists, parallel_lists = sim.solver.constraints[0], parallel.solver.constraints[0]
-    assert serial_lists.builds[None] - builds == parallel_lists.builds[None] > 100
+    assert serial_lists.builds[None] - builds == parallel_lists.builds[None] > 40
     for lists, count in (("neighbours", "neighbour_count"), ("triangles", "triangle_count"), ("as_corner", "corner_count")):
         live = [[row[:n] for row, n in zip(getattr(c, lists).to_numpy(), getattr(c, count).to_numpy())]
                 for c in (serial_lists, parallel_lists)]
