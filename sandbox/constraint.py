@@ -7,9 +7,9 @@ One step of a :class:`~sandbox.Simulation` is the recipe
 2. **integrate**: the integrator advances ``x`` and ``v`` (forces, including
    any repulsion :class:`~sandbox.forces.ForceTerm`, are seen by every stage);
 3. **project**: the positions after the step, ``x_free``, are moved onto the
-   constraints (each first prepares for the passes, seeing ``x_free``) by iterated relaxation (every constraint, in scene order,
-   obstacle collision last, ``iterations`` times or until the residual is below
-   the tolerance), then friction;
+   constraints (each first prepares for the passes, seeing ``x_free``) by iterated
+   relaxation (every constraint, in scene order, obstacle collision last,
+   ``iterations`` times or until the residual is below the tolerance), then friction;
 4. **fix velocities**: ``v += (x - x_free) / h``, with the integrator's position step ``h``
    (:meth:`~sandbox.Integrator.position_step`: ``dt`` for most methods, ``2 dt / 3`` for BDF2),
    which the passes and the finish receive as their ``dt``.

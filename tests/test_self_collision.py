@@ -86,6 +86,23 @@ def test_step_mode_gives_the_same_run(heap):
     np.testing.assert_array_equal(parallel.positions(), frame)
 
 
+def test_the_python_path_builds_in_prepare_step_and_gives_the_same_run(heap):
+    # every part from Python (fused=False): the lists are built by prepare_step, after the
+    # integrator, as in the compiled step; the same builds, and positions to round-off (the
+    # two paths sum the springs in other orders and the fold amplifies it: 2.8e-5 m measured)
+    sim, _ = heap
+    sim.reset()
+    compiled = sim.solver.constraints[0]
+    before = compiled.builds[None]
+    sim.step(700)
+    slow = sandbox.Simulation(SCENE, fused=False)
+    slow.step(700)
+    python = slow.solver.constraints[0]
+    assert compiled.builds[None] - before == python.builds[None] > 10
+    assert int(python.triangle_count.to_numpy().sum()) > 0   # (the cloth has begun to fold onto itself)
+    assert np.abs(slow.positions() - sim.positions()).max() < 1e-4
+
+
 def test_gauss_seidel_is_refused():
     scene = yaml.safe_load(open(SCENE))
     scene["relaxation"] = {"iterations": 4}
