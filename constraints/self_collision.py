@@ -571,9 +571,7 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _fix_weight(self, p, slot):
-        x = ti.static(self.system.x)
-        k = self.corners[self.triangles[p, slot]]
-        self.bary[p, slot] = closest_on_triangle(x[p], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
+        self.bary[p, slot] = self._nearest(p, self.triangles[p, slot], self.system.x)
 
     @ti.func
     def _box_cell(self, low, size, i):
@@ -692,8 +690,13 @@ class SelfCollision(Constraint):
     @ti.func
     def _face_of(self, point, t, x: ti.template()):
         """The contact of ``point`` with triangle ``t`` at its nearest point now (see `_contact`)."""
+        return self._contact(point, self.corners[t], self._nearest(point, t, x), x)
+
+    @ti.func
+    def _nearest(self, point, t, x: ti.template()):
+        """The barycentric weights of the point of triangle ``t`` nearest to ``point``."""
         k = self.corners[t]
-        return self._contact(point, k, closest_on_triangle(x[point], x[k[0]], x[k[1]], x[k[2]], self.system.dtype), x)
+        return closest_on_triangle(x[point], x[k[0]], x[k[1]], x[k[2]], self.system.dtype)
 
     @ti.func
     def _contact(self, point, k, b, x: ti.template()):
