@@ -69,6 +69,7 @@ from sandbox import Constraint, register_constraint, runtime
 __all__ = ["SelfCollision", "SelfCollisionParams"]
 
 _HASH = (73856093, 19349663, 83492791)
+_KEY_MASK = (1 << 27) - 1   # the bits of a cell's key (see `_key`)
 #: at most this many contact candidates of each kind a particle (a cloth layer near it brings a
 #: few triangles at margin = thickness / 4; the heap's particles have 10 at most)
 NEIGHBOURS = 32
@@ -292,10 +293,11 @@ class SelfCollision(Constraint):
         self.entry_buckets = 1 << max(int(np.ceil(np.log2(self.entry_capacity / 2))), 4)   # a bucket an entry
         self.entry_count = ti.field(ti.i32, self.entry_buckets)
         self.entry_start = ti.field(ti.i32, self.entry_buckets + 1)
-        #: an entry: the key of its cell (`_key`), and 8 t + bit a set where the cell is the lowest
-        #: of the box along axis a (what reports a triangle once, see `_gather`)
-        self.entry_key = ti.field(ti.i32, self.entry_capacity)
-        self.entry_code = ti.field(ti.i32, self.entry_capacity)
+        #: an entry: its triangle, and in one word the key of its cell (`_key`) times 8 plus bit a
+        #: set where the cell is the lowest of the box along axis a (what reports a triangle once,
+        #: see `_gather`: one load and one comparison an entry walked)
+        self.entry_word = ti.field(ti.i32, self.entry_capacity)
+        self.entry_triangle = ti.field(ti.i32, self.entry_capacity)
         self.triangles = ti.field(ti.i32, (n, TRIANGLES if self.n_triangles else 1))
         self.triangle_count = ti.field(ti.i32, n)
         #: p's contacts as a corner: (point * TRIANGLES + slot in its list) * 4 + corner
@@ -336,12 +338,12 @@ class SelfCollision(Constraint):
 
     @ti.func
     def _key(self, c):
-        # a cell's three coordinates in one 32-bit integer, 10 bits each: cells 1,024 apart share a
-        # key, but two cells of one box never do (a box spans at most 4), and a far cell's
-        # triangle or particle only fails the exact distance test (no 64-bit integers: on Vulkan,
-        # lavapipe, a 64-bit field's writes corrupted the fields beside it)
-        k = c & 1023
-        return (k[0] << 20) | (k[1] << 10) | k[2]
+        # a cell's three coordinates in one integer of 27 bits, 9 each (an entry's word adds 3):
+        # cells 512 apart share a key, but two cells of one box never do (a box spans at most 4),
+        # and a far cell's triangle or particle only fails the exact distance test (no 64-bit
+        # integers: on Vulkan, lavapipe, a 64-bit field's writes corrupted the fields beside it)
+        k = c & 511
+        return (k[0] << 18) | (k[1] << 9) | k[2]
 
     @ti.func
     def _hash(self, c):
@@ -358,12 +360,12 @@ class SelfCollision(Constraint):
         return hits > 0
 
     @ti.func
-    def _skips(self, p, t):
-        """True when triangle ``t`` is not a contact of ``p``: ``p`` is on its cloth within two grid
-        steps of a corner (as far as a cloth's springs reach: a corner, and every particle joined
-        to one, is among them; a cloth folded tighter than that is held by its bending springs), or
-        the triangle has torn."""
-        at, of = self.place[p], self.tri_place[t]
+    def _skips(self, at, t):
+        """True when triangle ``t`` is not a contact of the particle at ``at`` (its ``place``): the
+        particle is on its cloth within two grid steps of a corner (as far as a cloth's springs
+        reach: a corner, and every particle joined to one, is among them; a cloth folded tighter
+        than that is held by its bending springs), or the triangle has torn."""
+        of = self.tri_place[t]
         near = ti.abs(2 * (at[1:] - of[1:]) - 1) <= 5   # (rows and columns from 2 below to 3 above)
         return (at[0] == of[0] and near.all()) or self._torn(t)
 
@@ -489,22 +491,26 @@ class SelfCollision(Constraint):
             if ti.static(self.n_triangles > 0):
                 # (counted here, not with atomics in a parallel loop: on Vulkan those lost counts)
                 for t in range(self.n_triangles):
-                    low, size = self.box_low[t], self.box_high[t] - self.box_low[t] + 1
-                    for i in range(size[0] * size[1] * size[2]):
-                        self.entry_count[self._entry_bucket(self._box_cell(low, size, i))] += 1
+                    low, high = self.box_low[t], self.box_high[t]
+                    for i in range(low[0], high[0] + 1):   # (the box's cells: no divisions)
+                        for j in range(low[1], high[1] + 1):
+                            for k in range(low[2], high[2] + 1):
+                                self.entry_count[self._entry_bucket(ti.Vector([i, j, k]))] += 1
                 self._prefix(self.entry_count, self.entry_start, self.entry_buckets)
                 for t in range(self.n_triangles):
                     low, high = self.box_low[t], self.box_high[t]
-                    size = high - low + 1
-                    for i in range(size[0] * size[1] * size[2]):
-                        c = self._box_cell(low, size, i)
-                        b = self._entry_bucket(c)
-                        e = self.entry_start[b] + self.entry_count[b]
-                        self.entry_count[b] += 1
-                        if e < self.entry_capacity:
-                            lowest = ti.cast(c == low, ti.i32)
-                            self.entry_key[e] = self._key(c)
-                            self.entry_code[e] = 8 * t + lowest[0] + 2 * lowest[1] + 4 * lowest[2]
+                    for i in range(low[0], high[0] + 1):
+                        for j in range(low[1], high[1] + 1):
+                            for k in range(low[2], high[2] + 1):
+                                c = ti.Vector([i, j, k])
+                                b = self._entry_bucket(c)
+                                e = self.entry_start[b] + self.entry_count[b]
+                                self.entry_count[b] += 1
+                                if e < self.entry_capacity:
+                                    lowest = ti.cast(c == low, ti.i32)
+                                    self.entry_word[e] = ((self._key(c) << 3) | lowest[0] | (lowest[1] << 1)
+                                                          | (lowest[2] << 2))
+                                    self.entry_triangle[e] = t
             self.builds[None] += 1
         self._gather()
         if ti.static(self.n_triangles > 0):
@@ -574,11 +580,6 @@ class SelfCollision(Constraint):
         self.bary[p, slot] = self._nearest(p, self.triangles[p, slot], self.system.x)
 
     @ti.func
-    def _box_cell(self, low, size, i):
-        # the i-th cell of a box, in x-major order
-        return low + ti.Vector([i // (size[1] * size[2]), i // size[2] % size[1], i % size[2]])
-
-    @ti.func
     def _prefix(self, count: ti.template(), start: ti.template(), buckets: ti.template()):
         total = 0
         for b in range(buckets):
@@ -600,7 +601,7 @@ class SelfCollision(Constraint):
             xp = x[p]
             query_low = ti.floor((xp - reach) / self.cell, ti.i32)
             tri_low = ti.floor((xp - reach) / self.tri_cell, ti.i32)
-            count, found = 0, 0
+            count, found, at = 0, 0, self.place[p]
             for i in range(self.near_start[p], self.near_start[p + 1]):   # partners on p's cloth
                 q = self.near[i]
                 if (x[q] - xp).norm_sqr() < reach * reach:
@@ -627,12 +628,12 @@ class SelfCollision(Constraint):
                     # (c = max(box low, query low): along an axis where c is above the query's
                     # lowest cell, c must be the box's lowest)
                     upper = ti.static((o // 4) + 2 * (o // 2 % 2) + 4 * (o % 2))
+                    word, mask = (key << 3) | upper, ti.static((_KEY_MASK << 3) | upper)
                     for e in range(self.entry_start[b], ti.min(self.entry_start[b + 1], self.entry_capacity)):
-                        code = self.entry_code[e]
-                        # (nested ifs: `and` does not short-circuit in a kernel)
-                        if self.entry_key[e] == key and code & upper == upper:
-                            t = code >> 3
-                            if not self._skips(p, t):
+                        if self.entry_word[e] & mask == word:   # (its cell, and lowest where c is above)
+                            t = self.entry_triangle[e]
+                            # (nested ifs: `and` does not short-circuit in a kernel)
+                            if not self._skips(at, t):
                                 # only a box within reach can hold a point within reach
                                 outside = ti.max(self.box_min[t] - xp, xp - self.box_max[t], 0.0)
                                 if outside.norm_sqr() < reach * reach:
