@@ -87,8 +87,13 @@ def bare_window(picture, size, frames: int, fps: float) -> float:
     return (len(times) - 2) / (times[-1] - times[1])
 
 
-def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"):
-    """Frames per second of the viewer (first frame excluded), real-time factor, stage means [s]."""
+def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu", adaptive: bool = False):
+    """Frames per second of the viewer (first frame excluded), real-time factor, stage means [s].
+
+    ``adaptive``: as ``cloth-sandbox view`` runs without ``--fps``: on a display slower than
+    ``fps`` the runner shows every m-th frame and steps m frames' substeps (see
+    ``Runner.follow_display``, which looks at the frames every 30 frames); the figures then
+    come from the second half of the frames, after it has settled."""
     import sandbox
     from sandbox.runner import Runner
     from sandbox.viewer.window import ViewerWindow
@@ -112,10 +117,11 @@ def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"
     sim = sandbox.Simulation(scene, arch=arch)
     window = Window(size=size, fps=fps, paused=paused)
     window.shown = []
-    TimedRunner(sim, window, fps=fps, frames=frames + 1).run()
-    (w0, t0), (w1, t1) = window.shown[1], window.shown[-1]
+    TimedRunner(sim, window, fps=fps, frames=frames + 1, adaptive=adaptive).run()
+    first = frames // 2 if adaptive else 1
+    (w0, t0), (w1, t1) = window.shown[first], window.shown[-1]
     means = window.clock.means() if hasattr(window, "clock") else {}  # (an older viewer has none)
-    return (len(window.shown) - 2) / (w1 - w0), (t1 - t0) / (w1 - w0), means
+    return (len(window.shown) - 1 - first) / (w1 - w0), (t1 - t0) / (w1 - w0), means
 
 
 def first_frame(scene, size, arch: str = "cpu") -> float:
@@ -146,6 +152,9 @@ def main(argv=None):
     parser.add_argument("--fps", type=float, default=60.0, help="the frame-rate cap of both windows (60)")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--arch", default="cpu", help="Taichi backend of the simulation (cpu)")
+    parser.add_argument("--adaptive", action="store_true",
+                        help="the viewer as 'cloth-sandbox view' runs it without --fps: on a slow display it "
+                             "shows every m-th frame of --fps and keeps real time (use --frames 240 or more)")
     args = parser.parse_args(argv)
     xvfb = None
     if not os.environ.get("DISPLAY"):
@@ -179,7 +188,7 @@ def run(args):
     bare, live, paused, realtime, stages = [], [], [], [], []
     for k in range(args.rounds):
         bare.append(bare_window(picture, size, args.frames, args.fps))
-        fps, factor, medians = viewer(scene, size, args.frames, args.fps, False, args.arch)
+        fps, factor, medians = viewer(scene, size, args.frames, args.fps, False, args.arch, args.adaptive)
         live.append(fps)
         realtime.append(factor)
         stages.append(medians)
@@ -196,8 +205,9 @@ def run(args):
         ratio = statistics.median(a / b for a, b in zip(rows, bare))
         print(f"{label:<28}{statistics.median(rows):8.1f}{ratio:8.2f}")
     substeps = round(1 / (args.fps * sandbox.Simulation(scene).dt))
-    print(f"viewer real-time factor: {statistics.median(realtime):.2f}x "
-          f"(simulated seconds per second; {substeps} substeps a frame)")
+    pacing = (f"adaptive: every m-th frame of {args.fps:g} fps, m x {substeps} substeps a shown frame"
+              if args.adaptive else f"{substeps} substeps a frame")
+    print(f"viewer real-time factor: {statistics.median(realtime):.2f}x (simulated seconds per second; {pacing})")
     print(f"first frame of 'cloth-sandbox view' (warm cache): {first:.2f} s")
     print("\nviewer stages after the first frame, ms a frame (means, medians over rounds):")
     for stage in stages[0]:
