@@ -92,8 +92,8 @@ def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"
 
     ``adaptive``: as ``cloth-sandbox view`` runs without ``--fps``: on a display slower than
     ``fps`` the runner shows every m-th frame and steps m frames' substeps (see
-    ``Runner.follow_display``, which looks at the frames every 30 frames); the figures then
-    come from the second half of the frames, after it has settled."""
+    ``Runner.follow_display``, which looks at the frames every 30 frames); the figures and the
+    stage split then come from the second half of the frames, after it has settled."""
     import sandbox
     from sandbox.runner import Runner
     from sandbox.viewer.window import ViewerWindow
@@ -103,6 +103,8 @@ def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"
             super().show(runner)
             self.shown.append((time.perf_counter(), runner.simulation.time))
 
+    first = frames // 2 if adaptive else 1   # the frames measured start here (see the docstring)
+
     class TimedRunner(Runner):
         def advance(self):
             clock = getattr(self.backend, "clock", None)  # (an older viewer has none)
@@ -111,14 +113,13 @@ def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"
             super().advance()
             if clock is not None:
                 clock.lap("simulation")
-                if self.frame == 1:  # the first frame opens the window and compiles: not in the split
+                if self.frame == first:  # (the first frame opens the window and compiles): not in the split
                     clock.clear()
 
     sim = sandbox.Simulation(scene, arch=arch)
     window = Window(size=size, fps=fps, paused=paused)
     window.shown = []
     TimedRunner(sim, window, fps=fps, frames=frames + 1, adaptive=adaptive).run()
-    first = frames // 2 if adaptive else 1
     (w0, t0), (w1, t1) = window.shown[first], window.shown[-1]
     means = window.clock.means() if hasattr(window, "clock") else {}  # (an older viewer has none)
     return (len(window.shown) - 1 - first) / (w1 - w0), (t1 - t0) / (w1 - w0), means
