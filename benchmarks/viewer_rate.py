@@ -90,10 +90,9 @@ def bare_window(picture, size, frames: int, fps: float) -> float:
 def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu", adaptive: bool = False):
     """Frames per second of the viewer (first frame excluded), real-time factor, stage means [s].
 
-    ``adaptive``: as ``cloth-sandbox view`` runs without ``--fps``: on a display slower than
-    ``fps`` the runner shows every m-th frame and steps m frames' substeps (see
-    ``Runner.follow_display``, which looks at the frames every 30 frames); the figures and the
-    stage split then come from the second half of the frames, after it has settled."""
+    ``adaptive``: as ``cloth-sandbox view`` runs without ``--fps``: each frame advances the
+    wall-clock time since the last one in whole steps of dt (``Runner(adaptive=True)``), and
+    the window draws as fast as it can, capped at ``fps``."""
     import sandbox
     from sandbox.runner import Runner
     from sandbox.viewer.window import ViewerWindow
@@ -103,7 +102,7 @@ def viewer(scene, size, frames: int, fps: float, paused: bool, arch: str = "cpu"
             super().show(runner)
             self.shown.append((time.perf_counter(), runner.simulation.time))
 
-    first = frames // 2 if adaptive else 1   # the frames measured start here (see the docstring)
+    first = 1   # the frames measured start here: the first opens the window and compiles
 
     class TimedRunner(Runner):
         def advance(self):
@@ -154,8 +153,8 @@ def main(argv=None):
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--arch", default="cpu", help="Taichi backend of the simulation (cpu)")
     parser.add_argument("--adaptive", action="store_true",
-                        help="the viewer as 'cloth-sandbox view' runs it without --fps: on a slow display it "
-                             "shows every m-th frame of --fps and keeps real time (use --frames 240 or more)")
+                        help="the viewer as 'cloth-sandbox view' runs it without --fps: each frame advances "
+                             "the wall-clock time since the last one, so it keeps real time at any frame rate")
     args = parser.parse_args(argv)
     xvfb = None
     if not os.environ.get("DISPLAY"):
@@ -206,7 +205,7 @@ def run(args):
         ratio = statistics.median(a / b for a, b in zip(rows, bare))
         print(f"{label:<28}{statistics.median(rows):8.1f}{ratio:8.2f}")
     substeps = round(1 / (args.fps * sandbox.Simulation(scene).dt))
-    pacing = (f"adaptive: every m-th frame of {args.fps:g} fps, m x {substeps} substeps a shown frame"
+    pacing = ("adaptive: each frame the wall-clock time since the last, in steps of dt"
               if args.adaptive else f"{substeps} substeps a frame")
     print(f"viewer real-time factor: {statistics.median(realtime):.2f}x (simulated seconds per second; {pacing})")
     print(f"first frame of 'cloth-sandbox view' (warm cache): {first:.2f} s")

@@ -66,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "i switches the integrator, p pins; the panel lists every control.")
     view.add_argument("--size", type=size_arg, default=(1280, 720), metavar="WxH", help="window size (1280x720)")
     view.add_argument("--fps", type=positive_arg(float, most=1000), default=None,
-                      help="display frames per second, fixed (default: 60, or 30, 20, ... while the display "
-                           "cannot keep up, so that time still runs at wall-clock speed)")
+                      help="display frames per second, fixed, each of 1 / N s of simulated time (default: as many "
+                           "as the display draws, up to 60, each advancing the wall-clock time since the last)")
     view.add_argument("--paused", action="store_true", help="start paused")
     view.add_argument("--state-dump", type=Path, metavar="FILE",
                       help="write the viewer's state as JSON here on exit and on SIGUSR1 (for scripts/tests)")
@@ -145,7 +145,7 @@ def _view(args) -> int:
     from .runner import Runner
     from .viewer.window import ViewerWindow, check_display
 
-    adaptive = args.fps is None  # without --fps, a slow display shows every m-th frame of 60 fps
+    adaptive = args.fps is None  # without --fps, frames follow the wall clock (see sandbox.runner)
     args.fps = 60.0 if adaptive else args.fps
     if args.integrators:  # tiles side by side: sandbox/lectures/compare_view.py
         from .lectures.commands import view_integrators

@@ -9,6 +9,14 @@ simulated time runs at the scene's rate whatever the display does; with a
 that cannot keep up makes the viewer say so (:attr:`Runner.behind`) instead of
 silently slowing time down.
 
+An **adaptive** runner (``cloth-sandbox view`` without ``--fps``) keeps to the
+wall clock instead: each frame advances the whole steps of ``dt`` that the
+time since the last frame asks for, the remainder carried to the next (the
+fixed-step accumulator of Gaffer on Games' "Fix Your Timestep!"). A display
+that draws 13 frames a second then shows each one about 1/13 s later in
+simulated time, the physics still at the scene's ``dt``; a frame longer than
+:data:`CATCH_UP_LIMIT` (a compilation) is not caught up.
+
 A backend is any object with the methods of :class:`Backend` (the window,
 the video file and the null backend).
 """
@@ -25,7 +33,10 @@ import taichi as ti
 from .interaction import Interaction
 from .simulation import Diverged, Simulation
 
-__all__ = ["Runner", "Backend", "substeps_per_frame", "frame_dt"]
+__all__ = ["Runner", "Backend", "substeps_per_frame", "frame_dt", "CATCH_UP_LIMIT"]
+
+#: an adaptive runner catches up at most this much wall-clock time [s] in one frame
+CATCH_UP_LIMIT = 0.25
 
 
 @runtime_checkable
@@ -80,6 +91,8 @@ class Runner:
         fps: frames per second of the display or video.
         frames: stop after showing this many frames; None runs until the
             backend closes.
+        adaptive: advance each frame by the wall-clock time since the last one (in whole
+            steps of ``dt``) instead of ``1 / fps``: real time on any display.
 
     Attributes:
         paused: no substeps are taken while True (frames are still shown).
@@ -96,8 +109,11 @@ class Runner:
             raise TypeError(f"{type(backend).__name__} is not a viewer backend: it lacks {', '.join(missing)}")
         self.backend = backend
         self.fps = float(fps)
-        #: the display may show every m-th frame of ``fps`` (see :meth:`follow_display`)
-        self.adaptive, self.base_fps, self.every = adaptive, float(fps), 1
+        self.adaptive = adaptive
+        #: substeps the last frame advanced
+        self.last_substeps = 0
+        self._wall: float | None = None  # (adaptive) when the last frame's substeps were counted
+        self._owed = 0.0                 # (adaptive) wall-clock time not yet simulated [s]
         self.frames = frames
         self.frame = 0
         self.paused = False
@@ -114,7 +130,7 @@ class Runner:
 
     @property
     def substeps(self) -> int:
-        """Substeps per frame at the current ``dt``."""
+        """Substeps of a frame of ``1 / fps`` at the current ``dt`` (what a single step advances)."""
         return substeps_per_frame(self.fps, self.simulation.dt)
 
     def run(self) -> None:
@@ -141,11 +157,16 @@ class Runner:
         """One frame's substeps (none while paused, unless a single step was requested)."""
         if self.paused and not self._step_requested:
             self._pace.clear()
+            self._wall, self._owed = None, 0.0
             self.interaction.hold_paused()  # a particle dragged while paused follows the mouse
             return
-        self._step_requested = False
+        single, self._step_requested = self._step_requested, False
         try:
-            substeps = substeps_per_frame(self.fps, self.simulation.dt, self.frame)
+            if self.adaptive and not single:
+                substeps = self._due_substeps()
+            else:
+                substeps = substeps_per_frame(self.fps, self.simulation.dt, self.frame)
+            self.last_substeps = substeps
             if substeps:
                 self.interaction.step_frame(substeps)
                 self.simulation.check_divergence()
@@ -156,9 +177,24 @@ class Runner:
                 raise
             return
         self._save()
-        self._pace.append((time.perf_counter(), self.simulation.time))
+        now = time.perf_counter()
+        if self._wall is not None and now - self._wall > CATCH_UP_LIMIT:
+            self._wall = now  # the step compiled (a new integrator): that time is not owed
+        self._pace.append((now, self.simulation.time))
         while len(self._pace) > 2 and self._pace[-1][0] - self._pace[0][0] > 1.0:
             self._pace.popleft()
+
+    def _due_substeps(self) -> int:
+        """(adaptive) The whole steps of ``dt`` in the wall-clock time since the last frame, plus what
+        the frames before left over; one frame of ``1 / fps`` after a start, a pause or a reset."""
+        now = time.perf_counter()
+        elapsed = 1.0 / self.fps if self._wall is None else min(now - self._wall, CATCH_UP_LIMIT)
+        self._wall = now
+        dt = self.simulation.dt
+        self._owed += elapsed
+        steps = math.floor(self._owed / dt + 1e-6)  # (a frame of exactly k steps is k steps)
+        self._owed -= steps * dt
+        return steps
 
     # -- the last finite state ------------------------------------------------------
 
@@ -191,6 +227,7 @@ class Runner:
         self.interaction.reset()
         self.error = None
         self._pace.clear()
+        self._wall, self._owed = None, 0.0
         self._save()
 
     def set_integrator(self, spec) -> None:
@@ -202,21 +239,6 @@ class Runner:
         self.simulation.dt = frame_dt(self.fps, float(dt))
 
     # -- pace -----------------------------------------------------------------------
-
-    def follow_display(self, frame_seconds: float) -> None:
-        """Keep real time on a display slower than ``fps`` (only with ``adaptive``).
-
-        ``frame_seconds`` is what a frame costs (its work, without waiting). The runner then
-        shows every m-th frame of the base rate, the smallest m the display keeps up with, and
-        advances m times the substeps per shown frame: simulated time stays at wall-clock
-        speed, and a frame still falls on ``k / fps`` of the base rate, so dt is unchanged.
-        """
-        if not self.adaptive or frame_seconds <= 0:
-            return
-        every = max(1, math.ceil(self.base_fps * frame_seconds * 1.1))  # 10 % headroom
-        if every != self.every:
-            self.every, self.fps = every, self.base_fps / every
-            self._pace.clear()
 
     @property
     def realtime_ratio(self) -> float | None:

@@ -177,19 +177,37 @@ def test_runner_frames_advance_one_frame_of_substeps_each():
     assert len(backend.times) == 5 and backend.times[0] == 0.0
 
 
-def test_a_slow_display_shows_every_mth_frame_and_keeps_real_time():
+def test_an_adaptive_runner_advances_the_wall_clock_in_whole_steps(monkeypatch):
+    import sandbox.runner as runner_module
+
+    wall = [100.0]
+    monkeypatch.setattr(runner_module.time, "perf_counter", lambda: wall[0])
     sim = _pendulum(dt=1 / 600)
     runner = Runner(sim, ViewerNull(), fps=60, adaptive=True)
-    assert runner.substeps == 10
-    runner.follow_display(1 / 25)                  # a frame costs 40 ms: 25 fps is the most it shows
-    assert runner.every == 3 and runner.fps == 20 and runner.substeps == 30   # 1/20 s per shown frame
+    runner.advance()                               # the first frame: one frame of 1 / fps
+    assert runner.last_substeps == 10 and sim.time == pytest.approx(10 / 600)
+    steps = []
+    for gap in (0.040, 0.0425, 0.0425, 0.0425, 0.1):   # a display drawing 25, then 23.5, then 10 frames/s
+        wall[0] += gap
+        runner.advance()
+        steps.append(runner.last_substeps)
+    assert steps == [24, 25, 26, 25, 60]           # the remainder of a step is carried to the next frame
+    assert sim.time == pytest.approx((10 + 24 + 25 + 26 + 25 + 60) / 600)
+    assert 10 / 600 + 0.2675 - sim.time < 1 / 600  # simulated time keeps to the wall clock within a step
+    wall[0] += 3.0                                 # a long frame (a compilation) is caught up only so far
     runner.advance()
-    assert sim.time == pytest.approx(30 / 600)
-    runner.follow_display(1 / 200)                 # fast again: every frame
-    assert runner.every == 1 and runner.substeps == 10
-    fixed = Runner(_pendulum(dt=1 / 600), ViewerNull(), fps=60)   # --fps given: never adapts
-    fixed.follow_display(1 / 25)
-    assert fixed.fps == 60 and fixed.substeps == 10
+    assert runner.last_substeps == round(runner_module.CATCH_UP_LIMIT * 600)
+    runner.paused = True
+    runner.advance()
+    runner.paused = False
+    wall[0] += 5.0                                 # resuming after a pause owes nothing for the pause
+    runner.advance()
+    assert runner.last_substeps == 10
+    assert runner.substeps == 10                   # a single step (n) is still a frame of 1 / fps
+    fixed = Runner(_pendulum(dt=1 / 600), ViewerNull(), fps=60)   # --fps given: 1 / fps a frame
+    wall[0] += 0.1
+    fixed.advance()
+    assert fixed.last_substeps == 10
 
 
 def test_divergence_is_handed_to_the_backend_and_the_last_finite_state_kept():

@@ -189,8 +189,6 @@ class ViewerWindow:
         self._hover: int | None = None
         self._message = ""
         self._frame_clock: list[float] = []
-        self._work: list[float] = []
-        self._slept = 0.0
         self._stats = {"energy": None, "residual": None, "integrator": None}
         self._last_input: float | None = None
         #: time of each stage of a frame (input, update, draw, panel, render + present) [s]
@@ -279,19 +277,6 @@ class ViewerWindow:
         self.window.show()  # GGUI renders and presents here
         clock.lap("render + present")
         now = time.perf_counter()
-        if self._frame_clock:
-            # what a frame costs without waiting: the runner shows every m-th frame if it must
-            self._work.append(now - self._frame_clock[-1] - self._slept)
-            del self._work[:-30]
-            if len(self._work) == 30 and runner.frame % 30 == 0:
-                runner.follow_display(float(np.median(self._work)))
-        self._slept = 0.0
-        if runner.adaptive and self._frame_clock:  # frames paced at the rate the runner shows them
-            wait = self._frame_clock[-1] + 1.0 / runner.fps - now
-            if wait > 0:
-                time.sleep(wait)
-                self._slept = wait
-                now = time.perf_counter()
         self._frame_clock.append(now)
         del self._frame_clock[:-30]
 
@@ -452,6 +437,11 @@ class ViewerWindow:
 
     # -- panel ----------------------------------------------------------------------
 
+    @staticmethod
+    def _substeps(runner) -> int:
+        # an adaptive runner's frames advance what the wall clock asks for: show the last one's
+        return runner.last_substeps if runner.adaptive and not runner.paused else runner.substeps
+
     def _panel(self, runner) -> None:
         sim, interaction = runner.simulation, runner.interaction
         gui = self.window.get_gui()
@@ -467,7 +457,7 @@ class ViewerWindow:
             fps = (len(clock) - 1) / (clock[-1] - clock[0]) if len(clock) > 2 and clock[-1] > clock[0] else 0.0
             energy, residual = self._stats["energy"], self._stats["residual"]
             facts = [sim.scene.name or "scene", f"t = {sim.time:.3f} s   {fps:.0f} fps",
-                     f"dt = {sim.dt * 1e3:.4g} ms, {runner.substeps} substeps/frame",
+                     f"dt = {sim.dt * 1e3:.4g} ms, {self._substeps(runner)} substeps/frame",
                      self._stats["integrator"] or f"integrator: {sim.integrator_name}",
                      f"energy: {energy:.5g} J" if energy is not None else "energy: -",
                      f"constraint residual: {residual:.3g} m" if residual is not None else ""]
