@@ -13,12 +13,14 @@ bare, export, paused export; the figures are medians over rounds, the ratios
 medians of round-by-round ratios: of the whole run ("total", window creation,
 compilation and the encoder's last flush included) and of a frame's median
 wall time after the first step ("ms/frame"). The first step of a new
-simulation compiles (or loads) its kernels and is shown apart. Then one
-``cloth-sandbox render`` subprocess gives the whole command's time, start-up
-and compilation included.
+simulation compiles (or loads) its kernels and is shown apart. Then ``--processes``
+alternations of a ``cloth-sandbox render`` process and of ``bare_render.py``
+(the same bare loop as a process of its own, which imports only numpy and
+Taichi and reads the picture from a file) give the whole command's time against
+the bare loop's, start-up included on both sides.
 
     python benchmarks/render_rate.py                     # the cape, 1280x720, 3 rounds of 60 frames
-    python benchmarks/render_rate.py --frames 180 --rounds 5 --size 1280x720 [SCENE]
+    python benchmarks/render_rate.py --frames 180 --rounds 5 --processes 3 --size 1280x720 [SCENE]
 
 Target (issue 8): export <= 1.3x the bare loop.
 """
@@ -79,33 +81,60 @@ class StaticPicture:
             normals.append(n[corners - body.first_particle])
             colours.append(np.tile(CLOTH_COLOURS[0][0], (len(corners), 1)))
         self.count = sum(len(p) for p in points)
-        self.pos, self.normal, self.colour = (self._field(a) for a in (points, normals, colours))
-        pinned = x[sim.system.inv_mass.to_numpy() == 0]
-        self.n_pinned = len(pinned)
-        self.pinned = self._field([pinned])
+        self.arrays = {key: np.concatenate(a).astype(np.float32) if a else np.zeros((0, 3), np.float32)
+                       for key, a in (("pos", points), ("normal", normals), ("colour", colours))}
+        self.arrays["pinned"] = x[sim.system.inv_mass.to_numpy() == 0].astype(np.float32)
+        self.pos, self.normal, self.colour, self.pinned = (
+            self._field(self.arrays[key]) for key in ("pos", "normal", "colour", "pinned"))
+        self.n_pinned = len(self.arrays["pinned"])
         self.radius = 0.01 * extent
         self.camera = OrbitCamera.framing(lo, hi, sim.scene.camera)
 
     @staticmethod
-    def _field(arrays):
-        data = np.concatenate(arrays).astype(np.float32) if arrays else np.zeros((0, 3), np.float32)
+    def _field(data):
         field = ti.Vector.field(3, ti.f32, max(len(data), 1))
         if len(data):
             field.from_numpy(data)
         return field
 
-    def draw(self, scene, camera):
+    def lights(self):
+        """The ambient light, the point lights' places and their colours, as :meth:`draw` sets them."""
         eye = self.camera.eye()
+        return ((0.35, 0.35, 0.38), [tuple(float(c) for c in eye), (float(eye[0]) + 5.0, float(eye[1]) + 10.0,
+                                                                     float(eye[2]) - 3.0)],
+                [(0.85, 0.85, 0.85), (0.35, 0.35, 0.35)])
+
+    def save(self, path) -> None:
+        """The picture as the ``.npz`` that ``bare_render.py`` draws (with the camera posed as :meth:`draw` does)."""
+        camera = _PosedCamera()
+        self.camera.apply(camera)  # (as draw poses it)
+        ambient, lights, colours = self.lights()
+        np.savez(path, **self.arrays, radius=self.radius, eye=camera.values["position"],
+                 target=camera.values["lookat"], up=camera.values["up"], fov=camera.values["fov"][0],
+                 ambient=ambient, lights=lights, light_colours=colours, pin_colour=PIN_COLOUR,
+                 background=BACKGROUND)
+
+    def draw(self, scene, camera):
         self.camera.apply(camera)
         scene.set_camera(camera)
-        scene.ambient_light((0.35, 0.35, 0.38))
-        scene.point_light(pos=tuple(float(c) for c in eye), color=(0.85, 0.85, 0.85))
-        scene.point_light(pos=(float(eye[0]) + 5.0, float(eye[1]) + 10.0, float(eye[2]) - 3.0),
-                          color=(0.35, 0.35, 0.35))
+        ambient, lights, colours = self.lights()
+        scene.ambient_light(ambient)
+        for light, colour in zip(lights, colours):
+            scene.point_light(pos=light, color=colour)
         if self.count:
             scene.mesh(self.pos, normals=self.normal, per_vertex_color=self.colour, two_sided=True)
         if self.n_pinned:
             scene.particles(self.pinned, radius=self.radius, color=PIN_COLOUR, index_count=self.n_pinned)
+
+
+class _PosedCamera:
+    """Records what ``OrbitCamera.apply`` sets on a ``ti.ui.Camera``."""
+
+    def __init__(self):
+        self.values = {}
+
+    def __getattr__(self, name):
+        return lambda *values: self.values.__setitem__(name, [float(v) for v in values])
 
 
 def bare_loop(picture: StaticPicture, size, frames: int) -> dict:
@@ -170,6 +199,14 @@ def command(scene, size, frames: int, fps: float, out: Path, arch: str = "cpu") 
     return time.perf_counter() - start
 
 
+def bare_process(picture_file: Path, size, frames: int) -> float:
+    """Seconds of a ``bare_render.py`` process: start-up, the picture's fields, the window and the loop."""
+    start = time.perf_counter()
+    subprocess.run([sys.executable, str(Path(__file__).with_name("bare_render.py")), str(picture_file),
+                    str(frames), f"{size[0]}x{size[1]}"], check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("scene", nargs="?", type=Path, default=default_scene())
@@ -179,6 +216,8 @@ def main(argv=None):
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--arch", default="cpu", help="Taichi backend of the simulation (cpu)")
     parser.add_argument("--no-command", action="store_true", help="skip the cloth-sandbox render subprocess")
+    parser.add_argument("--processes", type=int, default=1,
+                        help="alternations of the render command and the bare loop as a process (1)")
     args = parser.parse_args(argv)
     args.scene = args.scene.resolve()
     folder = tempfile.mkdtemp(prefix="render_rate.")
@@ -198,7 +237,12 @@ def main(argv=None):
             rows["paused"].append(export(args.scene, size, args.frames, args.fps, True, out, args.arch))
             totals = ", ".join(f"{key} {row[-1]['total']:.2f} s" for key, row in rows.items())
             print(f"round {k + 1}: {totals}", flush=True)
-        whole = None if args.no_command else command(args.scene, size, args.frames, args.fps, out, args.arch)
+        picture_file = Path(folder) / "picture.npz"
+        picture.save(picture_file)
+        whole, bare_whole = [], []
+        for _ in range(0 if args.no_command else args.processes):
+            bare_whole.append(bare_process(picture_file, size, args.frames))
+            whole.append(command(args.scene, size, args.frames, args.fps, out, args.arch))
     n = args.frames
 
     def median(key, what):
@@ -215,8 +259,11 @@ def main(argv=None):
         print(f"{label:<36}{median(key, 'total'):8.2f}{ratio(key, 'total'):8.2f}"
               f"{median(key, 'first step'):11.2f}"
               f"{1e3 * median(key, 'frame'):10.1f}{ratio(key, 'frame'):8.2f}")
-    if whole is not None:
-        print(f"{'cloth-sandbox render (the process)':<36}{whole:8.2f}{whole / median('bare', 'total'):8.2f}")
+    if whole:
+        print(f"\nwhole processes, start-up included ({len(whole)} alternations; x: median of their ratios):")
+        print(f"{'bare loop (bare_render.py)':<36}{statistics.median(bare_whole):8.2f}{1.0:8.2f}")
+        print(f"{'cloth-sandbox render':<36}{statistics.median(whole):8.2f}"
+              f"{statistics.median(a / b for a, b in zip(whole, bare_whole)):8.2f}")
     stages = [r["stages"] for r in rows["export"]]
     print("\nexport stages after the first step, ms a frame (means, medians over rounds;"
           " ffmpeg encodes beside them, in its own process):")
