@@ -203,7 +203,25 @@ def test_an_adaptive_runner_advances_the_wall_clock_in_whole_steps(monkeypatch):
     wall[0] += 5.0                                 # resuming after a pause owes nothing for the pause
     runner.advance()
     assert runner.last_substeps == 10
-    assert runner.substeps == 10                   # a single step (n) is still a frame of 1 / fps
+    runner.request_step()                          # a single step (n) is a frame of 1 / fps, whatever the gap
+    wall[0] += 2.0
+    runner.advance()
+    assert runner.last_substeps == 10 and runner.paused
+    runner.paused = False
+    runner.advance()
+    step_frame = runner.interaction.step_frame
+
+    def compiling(substeps):                       # a step that takes 1.5 s (a new integrator compiles)
+        wall[0] += 1.5
+        step_frame(substeps)
+
+    runner.interaction.step_frame = compiling
+    wall[0] += 0.05
+    runner.advance()
+    runner.interaction.step_frame = step_frame
+    wall[0] += 0.05
+    runner.advance()                               # the compilation is not owed: 50 ms are 30 steps
+    assert runner.last_substeps == 30
     fixed = Runner(_pendulum(dt=1 / 600), ViewerNull(), fps=60)   # --fps given: 1 / fps a frame
     wall[0] += 0.1
     fixed.advance()
