@@ -169,6 +169,7 @@ def _view(args) -> int:
 def _render(args) -> int:
     from .lectures.commands import render_batch
     from .runner import Runner
+    from .viewer.beside import beside
     from .viewer.video import ViewerVideo
 
     if args.more_scenes or args.sweep:  # several videos: sandbox/lectures/sweep.py
@@ -181,8 +182,15 @@ def _render(args) -> int:
                         quiet=args.quiet, frames_dir=args.frames, follow_symlinks=args.follow_symlinks,
                         overwrite=args.overwrite)
     args.kept = video.kept  # what an unfinished render leaves behind, for main's message
-    sim = _simulation(args, scene)
-    Runner(sim, video, fps=args.fps, frames=frames).run()
+    # the picture in a process of its own, started first: it opens the window and the encoder while
+    # this one builds and compiles the simulation (sandbox/viewer/beside.py)
+    backend = beside(video, scene, args.precision)
+    try:
+        sim = _simulation(args, scene)
+    except BaseException:
+        backend.close(None, False)
+        raise
+    Runner(sim, backend, fps=args.fps, frames=frames).run()
     w, h = video.size
     where = f"{video.frames_written} PNG frames to {args.frames}" if args.frames else f"{output}"
     print(f"wrote {where} ({video.frames_written} frames, {w}x{h}, {frames / args.fps:g} s at {args.fps:g} fps)")

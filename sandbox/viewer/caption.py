@@ -5,8 +5,9 @@ unreadable from the back of a lecture hall). The caption is drawn instead with P
 scalable font at a size proportional to the frame height, into a small box in the lower left
 corner: only the box's pixels are touched. Each line's text is rendered once by Pillow as a
 coverage mask and kept (the first line never changes, the time line takes a new mask each
-frame); the box and the text are blended in numpy, so a 1280x720 frame's caption costs
-about 0.3 ms instead of the 3-6 it took to round-trip the box through a Pillow image.
+frame); the box is darkened through a table and the text blended on its own pixels in numpy,
+so a 1280x720 frame's caption costs about 1.4 ms on the 2-core VM (2.8 with the whole box in
+int32 arithmetic, 3-6 through a Pillow image).
 """
 
 from __future__ import annotations
@@ -56,17 +57,19 @@ class Caption:
         h = min(self.height, 2 * pad + line * len(lines))
         x0, y0 = min(pad, self.width - w), self.height - h - min(pad, self.height - h)
         region = frame[y0:y0 + h, x0:x0 + w]
-        box = (region.astype(np.int32) + 3 * _BOX) >> 2  # 0.25 region + 0.75 BOX: darkened, see-through
+        for c in range(3):  # (v + 3 BOX) >> 2, 0.25 region + 0.75 BOX: darkened, see-through; a table a channel
+            np.take(_DARKEN[c], region[..., c], out=region[..., c], mode="clip")
         cover = np.zeros((h, w), np.int32)
         for k, mask in enumerate(masks):
             top = pad + k * line
             part = mask[:max(0, h - top), :max(0, w - pad)]
             spot = cover[top:top + part.shape[0], pad:pad + part.shape[1]]
             np.maximum(spot, part, out=spot)
-        ink = np.flatnonzero(cover)  # the text over the box, by coverage (Pillow's rounding), where there is text
-        pixels, alpha = box.reshape(-1, 3), cover.reshape(-1, 1)[ink]
-        pixels[ink] += ((_TEXT - pixels[ink]) * alpha + 127) // 255
-        region[...] = box
+        rows, cols = np.nonzero(cover)  # the text over the box, by coverage (Pillow's rounding), where there is text
+        ink, alpha = region[rows, cols].astype(np.int32), cover[rows, cols][:, None]
+        region[rows, cols] = ink + ((_TEXT - ink) * alpha + 127) // 255
 
 
 _BOX, _TEXT = np.array(BOX, np.int32), np.array(TEXT, np.int32)
+#: ``(v + 3 BOX[c]) >> 2`` for every 8-bit ``v``, a row per channel
+_DARKEN = ((np.arange(256)[None, :] + 3 * _BOX[:, None]) >> 2).astype(np.uint8)

@@ -164,7 +164,8 @@ class ViewerVideo:
         self.renderer = SceneRenderer(sim)
         self.name = sim.scene.name or "scene"
         self._scratch = np.empty((self.size[0], self.size[1], 4), np.uint8)  # GGUI's order, see frame_into
-        self.render(runner)  # imgui lays a new window out one frame late: draw a frame to throw away
+        # no frame to throw away first: the video draws no imgui panel (which GGUI lays out a frame
+        # late), and the cape's and the tear's videos come out the same, bit for bit, without one
         self.progress.restart()  # the speed and time left are of the frames to come
 
     def is_open(self) -> bool:
