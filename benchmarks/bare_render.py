@@ -5,8 +5,8 @@
 Imports only numpy and Taichi, initialises Taichi on the CPU, makes the picture's
 fields from the ``.npz`` that ``render_rate.StaticPicture.save`` wrote (the
 scene's first frame: triangles, normals, colours, pins, camera and lights), opens
-an off-screen window of the given size and draws and reads back ``FRAMES + 1``
-frames (one more, as the export throws its first away). What a process that only
+an off-screen window of the given size and draws and reads back ``FRAMES``
+frames, as many as the export draws. What a process that only
 renders and reads back costs, start-up included: no scene file, no simulation,
 no conversion, no encoding.
 """
@@ -35,7 +35,7 @@ def main(path, frames, size):
     eye, target, up = (tuple(float(c) for c in picture[key]) for key in ("eye", "target", "up"))
     window = ti.ui.Window("bare", size, vsync=False, show_window=False, pos=(0, 0))
     canvas, scene, camera = window.get_canvas(), window.get_scene(), ti.ui.Camera()
-    for _ in range(frames + 1):
+    for _ in range(frames):
         camera.position(*eye)
         camera.lookat(*target)
         camera.up(*up)

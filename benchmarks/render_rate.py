@@ -143,7 +143,7 @@ def bare_loop(picture: StaticPicture, size, frames: int) -> dict:
     window = _window("bare", size, show=False)
     canvas, scene, camera = window.get_canvas(), window.get_scene(), ti.ui.Camera()
     marks = []
-    for _ in range(frames + 1):  # one more, as the export throws its first frame away
+    for _ in range(frames):  # as many as the export draws
         picture.draw(scene, camera)
         canvas.set_background_color(BACKGROUND)
         canvas.scene(scene)
@@ -226,7 +226,7 @@ def main(argv=None):
     size = tuple(int(v) for v in args.size.split("x"))
     sandbox.init(args.arch, "f32")
     picture = StaticPicture(sandbox.Simulation(args.scene, arch=args.arch))
-    bare_loop(picture, size, 2)  # compile GGUI's copy kernels
+    bare_loop(picture, size, 3)  # compile GGUI's copy kernels
     rows = {"bare": [], "export": [], "paused": []}
     with tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "out.mp4"

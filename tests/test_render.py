@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import imageio.v3 as iio
 import imageio_ffmpeg
@@ -118,6 +119,66 @@ def _interrupt_long_render(scene, output_args, ready):
         if proc.poll() is None:
             proc.kill()
     return proc.returncode, err
+
+
+CAPE = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
+
+
+def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
+    # `cloth-sandbox render` in a fresh process draws in a child (sandbox/viewer/beside.py) from the
+    # states its parent sends; with Taichi already running here, the same command draws in line.
+    # The cape (a moving obstacle, orbiting pins, wind, a caption whose time changes each frame)
+    # must come out the same, pixel for pixel (x264 with one thread is deterministic)
+    import sandbox
+    from sandbox.viewer.beside import beside
+
+    args = ["--duration", "0.4", "--fps", "10", "--size", "160x96", "--quiet"]
+    beside_out, inline_out = tmp_path / "beside.mp4", tmp_path / "inline.mp4"
+    result = _cli("render", CAPE, "-o", beside_out, *args)
+    assert result.returncode == 0, result.stderr
+    sandbox.init("cpu")
+    assert beside("video", None) == "video"  # Taichi runs in this process: no child
+    assert main(["render", str(CAPE), "-o", str(inline_out), *args]) == 0
+    ours, theirs = iio.imread(beside_out), iio.imread(inline_out)
+    assert ours.shape == theirs.shape == (4, 96, 160, 3)
+    assert np.ptp(ours.astype(int), axis=0).max() > 30  # the cape moves: the frames differ
+    assert np.array_equal(ours, theirs)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["beside.mp4", "inline.mp4"]
+
+
+def test_a_render_whose_process_is_killed_leaves_no_file(scene, tmp_path):
+    # SIGKILL gives the command no chance to clean up; the child drawing its frames sees the
+    # pipe close, stops ffmpeg and removes the partial file (named after the child's pid)
+    out = tmp_path / "long.mp4"
+    proc = subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), "-o", str(out),
+                             "--duration", "600", "--size", "64x48", "--quiet"],
+                            env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 120
+        while not (partial := [p for p in tmp_path.iterdir() if "partial" in p.name and p.stat().st_size > 0]):
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        child = int(partial[0].name.split(".")[-3])
+        assert child != proc.pid
+        proc.kill()
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while any("partial" in p.name for p in tmp_path.iterdir()) or _alive(child):
+            assert time.monotonic() < deadline, sorted(p.name for p in tmp_path.iterdir())
+            time.sleep(0.1)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert sorted(p.name for p in tmp_path.iterdir()) == [scene.name]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as stat:  # a zombie (exited, not yet reaped) is gone
+        return stat.read().rsplit(")", 1)[1].split()[0] != "Z"
 
 
 def test_interrupted_render_leaves_no_file(scene, tmp_path):
