@@ -147,23 +147,24 @@ def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
 
 
 def test_a_render_whose_process_is_killed_leaves_no_file(scene, tmp_path):
-    # SIGKILL gives the command no chance to clean up; the child drawing its frames sees the
-    # pipe close, stops ffmpeg and removes the partial file (named after the child's pid)
+    # SIGKILL gives the command no chance to clean up; the child drawing its frames sees the pipe
+    # close and removes the partial file, and ffmpeg stops as its input ends
     out = tmp_path / "long.mp4"
     proc = subprocess.Popen([sys.executable, "-m", "sandbox", "render", str(scene), "-o", str(out),
                              "--duration", "600", "--size", "64x48", "--quiet"],
                             env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
-        while not (partial := [p for p in tmp_path.iterdir() if "partial" in p.name and p.stat().st_size > 0]):
+        while not any("partial" in p.name and p.stat().st_size > 0 for p in tmp_path.iterdir()):
             assert proc.poll() is None and time.monotonic() < deadline
             time.sleep(0.1)
-        child = int(partial[0].name.split(".")[-3])
-        assert child != proc.pid
+        with open(f"/proc/{proc.pid}/task/{proc.pid}/children") as listing:
+            children = [int(pid) for pid in listing.read().split()]
+        assert len(children) == 2  # the process that draws, and ffmpeg
         proc.kill()
         proc.wait(timeout=30)
         deadline = time.monotonic() + 30
-        while any("partial" in p.name for p in tmp_path.iterdir()) or _alive(child):
+        while any("partial" in p.name for p in tmp_path.iterdir()) or any(map(_alive, children)):
             assert time.monotonic() < deadline, sorted(p.name for p in tmp_path.iterdir())
             time.sleep(0.1)
     finally:

@@ -1,44 +1,52 @@
-"""The headless export's picture in a process of its own, beside the simulation.
+"""The headless export's picture drawn in a process of its own, beside the simulation.
 
 Taichi's kernels, its compiler and GGUI's render and read-back each hold Python's
 lock while they run, so in one process the simulation, the compile of its step and
 the picture take turns on one core while the other waits (``cloth-sandbox render``
 of the cape on the 2-core VM: a frame is 57 ms of GGUI and 6 of simulation, one
-after the other, and the step's 1.5 s compile comes before the first frame). A
-:class:`RenderProcess` runs the :class:`~sandbox.viewer.video.ViewerVideo` in a
-child process instead: forked before the parent starts Taichi, it builds a mirror
-:class:`~sandbox.Simulation` of the same scene (never stepped), opens the window and
-the encoder while the parent builds and compiles its own, then draws each state the
-parent sends (positions, time, torn springs) as the video always did. The parent
-runs up to :data:`AHEAD` frames ahead.
+after the other, and the step's 1.5 s compile comes before the first frame). With a
+:class:`RenderProcess` a child process draws instead: forked before the parent starts
+Taichi, it builds a picture of the same scene (its particles, springs and obstacles:
+no integrator, constraints or forces), opens the off-screen window while the parent
+builds and compiles its simulation, then draws each state the parent sends
+(positions, time, torn springs) into a frame of memory the two share. The parent,
+idle while the child draws, writes the caption on each frame and hands it to the
+:class:`~sandbox.viewer.video.ViewerVideo`'s writer thread and encoder as ever; up to
+:data:`FRAMES` frames are in flight (drawn, being drawn, or being encoded).
 
-Everything the video guarantees holds, because the child runs the video itself:
-the output is checked before anything is simulated (by the parent, when it makes
-the :class:`ViewerVideo`), an interrupted or failed render leaves no file, and the
-video's errors reach the parent as the same exceptions, raised by the next frame or
-by ``close``. The child ignores the terminal's signals: the parent, which gets them,
-tells it to stop (or it stops by itself when the parent is gone). Used where ``fork``
-is available and Taichi is not yet started in the process (the command line);
-otherwise :func:`beside` returns the video itself.
+What the video guarantees holds: its output was checked when it was made, before
+anything is simulated; an interrupted or failed render leaves no file (the child
+removes the partial file itself if the parent is killed); errors keep their type,
+raised by the next frame or by ``close``. The child ignores the terminal's signals:
+the parent, which gets them, tells it to stop, and it stops by itself when the
+parent is gone. Used where ``fork`` is available and Taichi is not yet started in
+the process (the command line); otherwise :func:`beside` returns the video itself.
 """
 
 from __future__ import annotations
 
+import collections
+import mmap
 import multiprocessing
+import os
 import signal
+import sys
+import time
 import traceback
 import warnings
 
-__all__ = ["RenderProcess", "beside", "AHEAD"]
+import numpy as np
 
-#: frames the simulation may run ahead of the picture (each a copy of the positions in the pipe)
-AHEAD = 4
-#: seconds the parent waits for the child to finish its file after the last frame
-CLOSE_TIMEOUT = 600.0
+__all__ = ["RenderProcess", "beside", "FRAMES"]
+
+#: frames in flight between the simulation, the child that draws them and the encoder
+FRAMES = 4
+#: seconds the parent waits for the child's last frames and its exit
+CLOSE_TIMEOUT = 60.0
 
 
 def beside(video, scene, precision: str = "f32"):
-    """``video`` run by a :class:`RenderProcess` where one can start; else ``video`` itself."""
+    """``video`` drawn by a :class:`RenderProcess` where one can start; else ``video`` itself."""
     from .. import runtime
 
     if runtime.current() is not None or "fork" not in multiprocessing.get_all_start_methods():
@@ -62,7 +70,6 @@ class _Picture:
         with runtime.batch():  # (one SNode tree, as a Simulation's)
             self.system = ParticleSystem(build_arrays(scene), scene.gravity, scene.drag)
         self.obstacles = obstacles_from_scene(scene)
-        self.integrator_name, self.dt = "", scene.dt  # the parent's, with each frame
 
     @property
     def time(self) -> float:
@@ -76,8 +83,8 @@ class _Mirror:
         self.simulation = simulation
 
 
-def _serve(connection, parents_end, video, scene, precision) -> None:
-    """The child: a picture of the scene, the video, and one frame for each state that comes."""
+def _serve(connection, parents_end, video, scene, precision, frames) -> None:
+    """The child: a picture of the scene, the window, and one drawing for each state that comes."""
     parents_end.close()  # (inherited): the pipe ends, and the child stops, when the parent is gone
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, signal.SIG_IGN)  # the parent gets these and says what to do
@@ -89,70 +96,89 @@ def _serve(connection, parents_end, video, scene, precision) -> None:
         except (BrokenPipeError, OSError):  # the parent has gone: nobody to tell
             pass
 
-    def failed(exc: BaseException) -> None:
-        try:
-            send("error", exc, traceback.format_exc())
-        except Exception:  # an exception that cannot be pickled travels as its text
-            send("error", RuntimeError(f"{type(exc).__name__}: {exc}"), traceback.format_exc())
-
-    completed, mirror = False, None
+    partial = encoder = None  # the parent's partial file and ffmpeg's pid: if the parent is killed
     try:
         picture = _Picture(scene, precision)
         system, mirror = picture.system, _Mirror(picture)
-        video.open(mirror)
+        video.open_window(mirror)
         while True:
             try:
                 message = connection.recv()
-            except EOFError:  # the parent is gone: leave nothing behind
+            except (EOFError, OSError):  # the parent is gone (killed): its encoder's input ends too
+                if partial is not None:
+                    _wait_gone(encoder, 10.0)  # (ffmpeg finishing its file could make it anew)
+                    try:
+                        os.unlink(partial)
+                    except OSError:
+                        pass
                 break
             if message[0] == "close":
-                completed = message[1]
                 break
-            _, x, time, alive, picture.integrator_name, picture.dt = message
+            if message[0] == "output":
+                _, partial, encoder = message
+                continue
+            _, slot, x, time, alive = message
             system.x.from_numpy(x)
             system.time = time
             if alive is not None:
                 system.spring_alive.from_numpy(alive)
-            video.show(mirror)
-            send("shown", video.frames_written)
+            video.draw_into(mirror, frames[slot])
+            send("drawn", slot)
     except BaseException as exc:
-        completed = False
-        failed(exc)
+        try:
+            send("error", exc, traceback.format_exc())
+        except Exception:  # an exception that cannot be pickled travels as its text
+            send("error", RuntimeError(f"{type(exc).__name__}: {exc}"), traceback.format_exc())
     finally:
-        if mirror is not None:
-            try:
-                video.close(mirror, completed)
-            except BaseException as exc:
-                failed(exc)
-        send("closed", video.frames_written)
+        if hasattr(video, "window"):
+            video.window.destroy()
+        send("closed")
+
+
+def _wait_gone(pid: int | None, timeout: float) -> None:
+    """Wait up to ``timeout`` s for process ``pid`` (not a child of this one) to end."""
+    deadline = time.monotonic() + timeout
+    while pid is not None and time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/stat") as stat:
+                if stat.read().rsplit(")", 1)[1].split()[0] in "ZX":
+                    return
+        except OSError:  # gone (or no /proc: then it has had the time)
+            return
+        time.sleep(0.05)
 
 
 class RenderProcess:
-    """A :class:`~sandbox.viewer.video.ViewerVideo` in a child process, fed the simulation's state.
+    """A :class:`~sandbox.viewer.video.ViewerVideo` whose frames a child process draws.
 
-    Start it before the parent's simulation is built (that is the time it saves); then use
-    it as the runner's backend. ``frames_written`` and ``kept()`` are the video's, as the
-    child reports them.
+    Make it before the parent's simulation is built (that is the time it saves); then use
+    it as the runner's backend. ``size``, ``frames_written`` and ``kept()`` are the video's.
 
     Args:
         video: the (unopened) video; its output has been checked.
-        scene: the scene the parent simulates (the mirror's).
+        scene: the scene the parent simulates.
         precision: the parent's simulation's.
     """
 
     def __init__(self, video, scene, precision: str = "f32"):
         self.video = video
+        w, h = video.size
+        size = h * w * 4
+        # shared with the child (an anonymous shared mapping survives the fork): the frames it draws
+        self._memory = mmap.mmap(-1, FRAMES * size)
+        self._frames = [np.frombuffer(self._memory, np.uint8, size, k * size).reshape(h, w, 4)
+                        for k in range(FRAMES)]
+        self._slot = {id(frame): k for k, frame in enumerate(self._frames)}
         context = multiprocessing.get_context("fork")
         self._connection, theirs = context.Pipe()
-        self._process = context.Process(target=_serve, args=(theirs, self._connection, video, scene, precision),
-                                        name="cloth-sandbox render", daemon=True)
+        self._process = context.Process(target=_serve, name="cloth-sandbox render", daemon=True,
+                                        args=(theirs, self._connection, video, scene, precision, self._frames))
         self._process.start()
         theirs.close()
-        self._ahead = 0
-        self._closed = False
+        #: frames sent to the child, with their caption, in order
+        self._drawing: collections.deque = collections.deque()
+        self._opened = self._closed = self._child_done = False
         self._error: BaseException | None = None
-
-    # -- what the command line reads --------------------------------------------------
 
     @property
     def size(self):
@@ -168,27 +194,24 @@ class RenderProcess:
     # -- backend protocol -----------------------------------------------------------
 
     def open(self, runner) -> None:
-        pass  # the child opened the window and the encoder while the parent built the simulation
+        video = self.video
+        if not video.quiet:
+            print("compiling kernels…", file=sys.stderr, flush=True)
+        video.open_output(self._frames)  # the encoder is this process's (started after the fork)
+        self._opened = True
+        if video._temp is not None:
+            self._send("output", str(video._temp), video._encoder.proc.pid)
 
     def is_open(self) -> bool:
         return True
 
     def show(self, runner) -> None:
-        self._raise()
-        while self._connection.poll() or self._ahead >= AHEAD:
-            self._receive()
-            self._raise()
+        frame = self._free_frame()
         sim = runner.simulation
         system = sim.system
         alive = system.spring_alive.to_numpy() if getattr(system, "tearing", False) else None
-        try:
-            self._connection.send(("frame", system.x.to_numpy(), float(system.time), alive,
-                                   sim.integrator_name, float(sim.dt)))
-        except (BrokenPipeError, OSError):
-            self._receive_all()
-            self._raise()
-            raise RuntimeError("the render process stopped unexpectedly") from None
-        self._ahead += 1
+        self._send("frame", self._slot[id(frame)], system.x.to_numpy(), float(system.time), alive)
+        self._drawing.append((frame, self.video.caption_lines(sim)))
 
     def diverged(self, runner, error) -> bool:
         return False
@@ -199,42 +222,74 @@ class RenderProcess:
             return
         self._closed = True
         try:
-            self._connection.send(("close", bool(completed)))
-        except (BrokenPipeError, OSError):
-            pass
-        self._receive_all()
-        self._process.join(5.0)
+            while completed and self._drawing and self._error is None:  # the last frames
+                self._receive()
+        except BaseException as exc:  # (the writer's error, raised by submit's buffer)
+            self._error = self._error or exc
+        self._send("close")
+        while not self._child_done and self._connection.poll(CLOSE_TIMEOUT):
+            self._receive()
+        self._process.join(CLOSE_TIMEOUT if self._child_done else 1.0)
         if self._process.is_alive():
             self._process.kill()
             self._process.join()
         self._connection.close()
-        if completed:
+        failed, self._error = self._error, None
+        if self._opened:
+            self.video.close(runner, completed and failed is None)  # raises the encoder's error
+        if completed and failed is not None:
+            raise failed
+
+    # -- frames and messages ----------------------------------------------------------
+
+    def _free_frame(self) -> np.ndarray:
+        """A frame for the child to draw into, taking in the frames it has drawn meanwhile."""
+        video = self.video
+        while True:
+            while self._drawing and self._connection.poll():
+                self._receive()
             self._raise()
+            frame = video.buffer(block=False)
+            if frame is not None:
+                return frame
+            if not self._drawing:
+                return video.buffer()  # every frame is with the encoder: wait for one
+            self._receive()
 
-    # -- messages ---------------------------------------------------------------------
+    def _send(self, *message) -> None:
+        try:
+            self._connection.send(message)
+        except (BrokenPipeError, OSError):  # the child has gone: what it said is in the pipe
+            if self._error is None and not self._closed:
+                while not self._child_done and self._connection.poll(CLOSE_TIMEOUT):
+                    self._receive()
+                self._error = self._error or RuntimeError("the render process stopped unexpectedly")
+                self._raise()
 
-    def _receive(self) -> bool:
-        """Take one message from the child (waiting for it); False once the child is gone."""
+    def _receive(self) -> None:
+        """Take one message from the child (waiting for it)."""
         try:
             message = self._connection.recv()
         except (EOFError, OSError):
-            if self._error is None and not self._closed:
+            self._child_done = True
+            if self._error is None:
                 self._error = RuntimeError(f"the render process stopped unexpectedly "
                                            f"(exit status {self._process.exitcode})")
-            return False
+            self._drawing.clear()
+            return
         kind = message[0]
-        if kind in ("shown", "closed"):
-            self.video._written = message[1]  # what frames_written and kept() report
-            self._ahead = max(0, self._ahead - 1) if kind == "shown" else 0
-        elif kind == "error" and self._error is None:
-            self._error = message[1]
-            self._error.__notes__ = [f"in the render process:\n{message[2]}"]
-        return kind != "closed"
-
-    def _receive_all(self) -> None:
-        """Take the child's messages up to its last ("closed") or its end."""
-        while self._connection.poll(CLOSE_TIMEOUT) and self._receive():
-            pass
+        if kind == "drawn":
+            frame, lines = self._drawing.popleft()
+            assert self._slot[id(frame)] == message[1], "frames come back in order"
+            self.video.caption_into(frame, lines)
+            self.video.submit(frame)
+        elif kind == "error":
+            if self._error is None:
+                self._error = message[1]
+                self._error.__notes__ = [f"in the render process:\n{message[2]}"]
+            self._drawing.clear()
+        elif kind == "closed":
+            self._child_done = True
 
     def _raise(self) -> None:
         if self._error is not None:

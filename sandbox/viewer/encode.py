@@ -195,18 +195,18 @@ class FrameWriter:
     """A writer thread fed through a pool of ``BUFFERS`` frame buffers.
 
     The render loop takes a free buffer (:meth:`buffer`, which waits while
-    all are in flight), fills it and :meth:`submit` s it; the thread hands each
+    all are in flight; ``buffers`` are the pool's own, else new ones), fills it and :meth:`submit` s it; the thread hands each
     to ``sink(image, index)`` in order and returns the buffer to the pool. The
     sink's first error stops the writing and is raised by the next
     :meth:`buffer` or by :meth:`finish` as ``describe(error, index)``.
     """
 
-    def __init__(self, shape, sink, describe):
+    def __init__(self, shape, sink, describe, buffers=None):
         self._sink, self._describe = sink, describe
         self._free: queue.SimpleQueue = queue.SimpleQueue()
         self._full: queue.SimpleQueue = queue.SimpleQueue()
-        for _ in range(BUFFERS):
-            self._free.put(np.empty(shape, np.uint8))
+        for image in buffers if buffers is not None else (np.empty(shape, np.uint8) for _ in range(BUFFERS)):
+            self._free.put(image)
         self.written = 0
         self.error: BaseException | None = None
         self._abort = False
@@ -229,8 +229,12 @@ class FrameWriter:
             error, self.error = self.error, None
             raise self._describe(error, self.written)
 
-    def buffer(self) -> np.ndarray:
-        image = self._free.get()
+    def buffer(self, block: bool = True) -> np.ndarray | None:
+        """A free buffer (waiting for one, or None at once without ``block``); raises the sink's error."""
+        try:
+            image = self._free.get(block)
+        except queue.Empty:
+            image = None
         self._raise()
         return image
 

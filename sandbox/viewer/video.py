@@ -150,11 +150,16 @@ class ViewerVideo:
     # -- backend protocol ---------------------------------------------------------
 
     def open(self, runner) -> None:
-        import taichi as ti
-
         if not self.quiet:
             print("compiling kernels…", file=sys.stderr, flush=True)
         self._open_output()
+        self.open_window(runner)
+        self.progress.restart()  # the speed and time left are of the frames to come
+
+    def open_window(self, runner) -> None:
+        """The off-screen window and what draws ``runner.simulation`` into it (no output: see :meth:`draw_into`)."""
+        import taichi as ti
+
         sim = runner.simulation
         self.window = _window("cloth-sandbox", self.size, show=False)
         self.canvas = self.window.get_canvas()
@@ -166,7 +171,6 @@ class ViewerVideo:
         self._scratch = np.empty((self.size[0], self.size[1], 4), np.uint8)  # GGUI's order, see frame_into
         # no frame to throw away first: the video draws no imgui panel (which GGUI lays out a frame
         # late), and the cape's and the tear's videos come out the same, bit for bit, without one
-        self.progress.restart()  # the speed and time left are of the frames to come
 
     def is_open(self) -> bool:
         return True
@@ -219,24 +223,66 @@ class ViewerVideo:
 
     # -- frames drawn by the caller (sandbox.lectures.compare: a grid of simulations) ------
 
-    def open_output(self) -> None:
-        """Start the encoder (or the frames folder) without a window; frames then come from :meth:`write`."""
-        self._open_output()
+    def open_output(self, buffers=None) -> None:
+        """Start the encoder (or the frames folder) without a window; frames then come from :meth:`write`
+        (or :meth:`submit`), through ``buffers`` (``height x width x 4`` uint8 frames) if given."""
+        self._open_output(buffers)
+        self.progress.restart()
 
     def write(self, image: np.ndarray) -> None:
         """Queue one ``height x width x 3`` uint8 frame of :attr:`size`; end with ``close(None, completed)``."""
         buffer = self._writer.buffer()  # raises the writer's error, if any
         np.copyto(buffer[..., :3], image)
-        self._writer.submit(buffer)
+        self.submit(buffer)
+
+    def buffer(self, block: bool = True) -> np.ndarray | None:
+        """A free ``height x width x 4`` frame of the writer (None at once without ``block`` if all are in
+        flight); raises the writer's error."""
+        return self._writer.buffer(block)
+
+    def submit(self, frame: np.ndarray) -> None:
+        """Queue a frame from :meth:`buffer`, filled (RGB and a padding byte)."""
+        self._writer.submit(frame)
         self.frames_rendered += 1
         self.progress.update(self.frames_rendered)
+
+    def draw_into(self, runner, frame: np.ndarray) -> None:
+        """The current state as the picture of ``frame`` (``height x width x 4`` uint8), without the caption."""
+        frame_into(self._draw(runner), self._scratch, frame)
+
+    def caption_into(self, frame: np.ndarray, lines: list[str]) -> None:
+        """Draw ``lines`` (:meth:`caption_lines`) into ``frame`` (none if the video has no caption)."""
+        if lines:
+            if not hasattr(self, "_caption"):
+                self._caption = Caption(self.size)
+            self._caption.draw(frame[..., :3], lines)
+
+    def caption_lines(self, simulation) -> list[str]:
+        """The caption of ``simulation``'s current state (none without :attr:`caption`)."""
+        if not self.caption:
+            return []
+        name = simulation.scene.name or "scene"
+        return [f"{name}   {simulation.integrator_name}   dt = {simulation.dt:g} s", f"t = {simulation.time:6.2f} s"]
 
     # -- drawing --------------------------------------------------------------------
 
     def render(self, runner, out: np.ndarray | None = None) -> np.ndarray:
         """The current frame as ``height x width x 3`` uint8 (a view of a ``height x width x 4`` frame,
         ``out`` if given, whose last byte is padding)."""
-        sim, clock = runner.simulation, self.clock
+        buffer = self._draw(runner)
+        if out is None:
+            out = np.empty((self.size[1], self.size[0], 4), np.uint8)
+        frame_into(buffer, self._scratch, out)
+        self.clock.lap("convert")
+        # drawn into the frame: GGUI's 13 px font is too small for a projector
+        self.caption_into(out, self.caption_lines(runner.simulation))
+        if self.caption:
+            self.clock.lap("caption")
+        return out[..., :3]
+
+    def _draw(self, runner) -> np.ndarray:
+        """Draw the current state; GGUI's float read-back (``width x height x 4``, a new array)."""
+        clock = self.clock
         self.renderer.update()
         followed = self.renderer.followed()
         if followed is not None:
@@ -248,23 +294,13 @@ class ViewerVideo:
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")
-        if out is None:
-            out = np.empty((self.size[1], self.size[0], 4), np.uint8)
         buffer = self.window.get_image_buffer_as_numpy()  # GGUI renders here, then reads back
         clock.lap("render + readback")
-        image = frame_into(buffer, self._scratch, out)[..., :3]
-        clock.lap("convert")
-        if self.caption:  # drawn into the frame: GGUI's 13 px font is too small for a projector
-            if not hasattr(self, "_caption"):
-                self._caption = Caption(self.size)
-            self._caption.draw(image, [f"{self.name}   {sim.integrator_name}   dt = {sim.dt:g} s",
-                                       f"t = {sim.time:6.2f} s"])
-            clock.lap("caption")
-        return image
+        return buffer
 
     # -- output ---------------------------------------------------------------------
 
-    def _open_output(self):
+    def _open_output(self, buffers=None):
         shape = (self.size[1], self.size[0], 4)  # RGB and a padding byte: see frame_into
         if self.frames_dir is not None:
             folder = check_frames_dir(self.frames_dir, self.overwrite, self.follow_symlinks)
@@ -277,7 +313,7 @@ class ViewerVideo:
                             (folder / name).unlink()
             except OSError as exc:
                 raise OutputError(f"cannot use the frames folder {folder}: {exc.strerror}") from None
-            self._writer = FrameWriter(shape, self._write_png, self._png_failure)
+            self._writer = FrameWriter(shape, self._write_png, self._png_failure, buffers)
             return
         self.target = target = check_output(self.output, self.follow_symlinks)
         remove_stale_partials(target.parent)
@@ -286,7 +322,7 @@ class ViewerVideo:
             encoder = self._encoder = Encoder(self._temp, self.size, self.fps, pix_fmt="rgb0")
         except OSError as exc:
             raise OutputError(f"cannot start the video encoder: {exc.strerror or exc}") from None
-        self._writer = FrameWriter(shape, encoder.write, lambda exc, k: self._encoder_failure(exc, encoder))
+        self._writer = FrameWriter(shape, encoder.write, lambda exc, k: self._encoder_failure(exc, encoder), buffers)
 
     def _replace_output(self) -> OutputError | None:
         try:  # what the output is may have changed during the render
