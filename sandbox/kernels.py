@@ -29,7 +29,10 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
    unrolling: a cape frame with RK4 formats 130,000 of them for 3,800 distinct positions.
    :func:`memoise_source_positions` (applied by :func:`sandbox.runtime.init`) keeps each distinct
    message, keyed by everything it is made of, which made an integrator switch with a warm
-   offline cache 2-3x faster (benchmarks/switch_rate.py).
+   offline cache 2-3x faster (benchmarks/switch_rate.py). The frontend also reads and tokenises each
+   function's source, and re-wraps each of its lines, for every inlined copy (336 times for the
+   cape's first frame, for far fewer functions): :func:`memoise_function_source` reads each
+   function once (0.17 -> 0.05 s of a 1.4 s first step).
 
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
@@ -38,7 +41,7 @@ the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 import numpy as np
 import taichi as ti
 
-__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions"]
+__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -94,4 +97,47 @@ def memoise_source_positions() -> bool:
 
     get_pos_info._memoised = True
     ASTTransformerContext.get_pos_info = get_pos_info
+    return True
+
+
+def memoise_function_source() -> bool:
+    """Make Taichi's frontend read each function's source lines once (rule 8).
+
+    Keyed by the function's code object: a plugin edited and reloaded is a new one, so its new
+    source is read; the lines are the same text as Taichi's own reading. Returns False where this
+    Taichi reads sources some other way (another version), which is then left alone.
+    """
+    import textwrap
+    import types
+
+    try:
+        from taichi.lang import kernel_impl
+    except ImportError:
+        return False
+    read, wrap = getattr(kernel_impl, "getsourcelines", None), getattr(kernel_impl, "textwrap", None)
+    if read is None or wrap is not textwrap and not getattr(wrap, "_memoised", False):
+        return False
+    if getattr(read, "_memoised", False):
+        return True
+    sources: dict = {}
+
+    def getsourcelines(func):
+        key = getattr(func, "__code__", func)
+        lines = sources.get(key)
+        if lines is None:
+            lines = sources[key] = read(func)
+        return list(lines[0]), lines[1]
+
+    wrapped: dict = {}
+
+    def fill(text, **options):  # Taichi re-wraps every source line (width 9999: expands its tabs)
+        key = (text, tuple(sorted(options.items())))
+        out = wrapped.get(key)
+        if out is None:
+            out = wrapped[key] = textwrap.fill(text, **options)
+        return out
+
+    shim = types.SimpleNamespace(**{name: getattr(textwrap, name) for name in textwrap.__all__})
+    shim.fill, shim._memoised, getsourcelines._memoised = fill, True, True
+    kernel_impl.getsourcelines, kernel_impl.textwrap = getsourcelines, shim
     return True

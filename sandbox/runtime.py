@@ -8,7 +8,7 @@ import warnings
 
 import taichi as ti
 
-from .kernels import memoise_source_positions
+from .kernels import memoise_function_source, memoise_source_positions
 
 __all__ = ["ARCHS", "PRECISIONS", "BackendError", "init", "current", "float_type"]
 
@@ -71,6 +71,7 @@ def init(arch: str = "cpu", precision: str = "f32") -> str:
         _current = None
         generation += 1
     memoise_source_positions()   # compiling twice as fast (see sandbox.kernels, rule 8)
+    memoise_function_source()
     got = _start(available, precision)
     _current = (arch, precision)
     if arch == "gpu" and got in ("x64", "arm64") and available != [ti.cpu]:
