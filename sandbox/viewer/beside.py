@@ -170,6 +170,8 @@ class RenderProcess:
                         for k in range(FRAMES)]
         self._slot = {id(frame): k for k, frame in enumerate(self._frames)}
         context = multiprocessing.get_context("fork")
+        for stream in (sys.stdout, sys.stderr):  # (or the child would write out a copy of what is pending)
+            stream.flush()
         self._connection, theirs = context.Pipe()
         self._process = context.Process(target=_serve, name="cloth-sandbox render", daemon=True,
                                         args=(theirs, self._connection, video, scene, precision, self._frames))
@@ -223,8 +225,11 @@ class RenderProcess:
         self._closed = True
         try:
             while completed and self._drawing and self._error is None:  # the last frames
+                if not self._connection.poll(CLOSE_TIMEOUT):
+                    self._error = RuntimeError(f"the render process drew nothing for {CLOSE_TIMEOUT:g} s")
+                    break
                 self._receive()
-        except BaseException as exc:  # (the writer's error, raised by submit's buffer)
+        except BaseException as exc:
             self._error = self._error or exc
         self._send("close")
         while not self._child_done and self._connection.poll(CLOSE_TIMEOUT):

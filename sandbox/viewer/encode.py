@@ -195,7 +195,8 @@ class FrameWriter:
     """A writer thread fed through a pool of ``BUFFERS`` frame buffers.
 
     The render loop takes a free buffer (:meth:`buffer`, which waits while
-    all are in flight; ``buffers`` are the pool's own, else new ones), fills it and :meth:`submit` s it; the thread hands each
+    all are in flight; the pool is ``buffers`` if given, else ``BUFFERS`` new
+    ones), fills it and :meth:`submit` s it; the thread hands each
     to ``sink(image, index)`` in order and returns the buffer to the pool. The
     sink's first error stops the writing and is raised by the next
     :meth:`buffer` or by :meth:`finish` as ``describe(error, index)``.
