@@ -212,8 +212,8 @@ class RenderProcess:
         sim = runner.simulation
         system = sim.system
         alive = system.spring_alive.to_numpy() if getattr(system, "tearing", False) else None
+        self._drawing.append((frame, self.video.caption_lines(sim)))  # (first: a signal may come at any line)
         self._send("frame", self._slot[id(frame)], system.x.to_numpy(), float(system.time), alive)
-        self._drawing.append((frame, self.video.caption_lines(sim)))
 
     def diverged(self, runner, error) -> bool:
         return False
@@ -231,6 +231,7 @@ class RenderProcess:
                 self._receive()
         except BaseException as exc:
             self._error = self._error or exc
+        self._drawing.clear()  # (abandoned: what the child still draws is dropped)
         self._send("close")
         while not self._child_done and self._connection.poll(CLOSE_TIMEOUT):
             self._receive()
@@ -284,6 +285,8 @@ class RenderProcess:
             return
         kind = message[0]
         if kind == "drawn":
+            if not self._drawing:  # a frame abandoned by close()
+                return
             frame, lines = self._drawing.popleft()
             assert self._slot[id(frame)] == message[1], "frames come back in order"
             self.video.caption_into(frame, lines)
