@@ -136,6 +136,7 @@ def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
     beside_out, inline_out = tmp_path / "beside.mp4", tmp_path / "inline.mp4"
     result = _cli("render", CAPE, "-o", beside_out, *args)
     assert result.returncode == 0, result.stderr
+    assert not Path("imgui.ini").exists()  # the child's window leaves none in the current folder
     sandbox.init("cpu")
     assert beside("video", None) == "video"  # Taichi runs in this process: no child
     assert main(["render", str(CAPE), "-o", str(inline_out), *args]) == 0

@@ -37,6 +37,8 @@ import warnings
 
 import numpy as np
 
+from .video import _IMGUI_INI, _remove_imgui_ini
+
 __all__ = ["RenderProcess", "beside", "FRAMES"]
 
 #: frames in flight between the simulation, the child that draws them and the encoder
@@ -97,6 +99,7 @@ def _serve(connection, parents_end, video, scene, precision, frames) -> None:
             pass
 
     partial = encoder = None  # the parent's partial file and ffmpeg's pid: if the parent is killed
+    had_ini = _IMGUI_INI.exists()  # (the window's atexit clean-up does not run in a child: done below)
     try:
         picture = _Picture(scene, precision)
         system, mirror = picture.system, _Mirror(picture)
@@ -132,6 +135,7 @@ def _serve(connection, parents_end, video, scene, precision, frames) -> None:
     finally:
         if hasattr(video, "window"):
             video.window.destroy()
+        _remove_imgui_ini(had_ini)
         send("closed")
 
 
