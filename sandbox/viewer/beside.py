@@ -120,9 +120,9 @@ def _serve(connection, parents_end, video, scene, precision, frames) -> None:
             if message[0] == "output":
                 _, partial, encoder = message
                 continue
-            _, slot, x, time, alive = message
+            _, slot, x, t, alive = message
             system.x.from_numpy(x)
-            system.time = time
+            system.time = t
             if alive is not None:
                 system.spring_alive.from_numpy(alive)
             video.draw_into(mirror, frames[slot])
