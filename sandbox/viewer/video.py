@@ -1,11 +1,15 @@
 """Headless rendering to an H.264 MP4 (or PNG frames) and the null backend.
 
 Each frame: the simulation's state goes into the draw fields (one kernel), GGUI
-renders off-screen and reads the picture back as floats, one Taichi kernel turns
-that into 8-bit RGB in a buffer of the writer's pool, the caption is drawn into
-it, and the writer thread hands it to ffmpeg or a PNG file
+renders off-screen and reads the picture back as floats, numpy turns that into
+8-bit RGB in a buffer of the writer's pool (:func:`frame_into`), the caption is
+drawn into it, and the writer thread hands it to ffmpeg or a PNG file
 (:mod:`sandbox.viewer.encode`: output checks, the writer thread, the encoder and
-the progress bar). The output is checked when the backend is made, before
+the progress bar). ``cloth-sandbox render`` splits this between two processes
+(:mod:`sandbox.viewer.beside`): one draws (:meth:`ViewerVideo.open_window`,
+:meth:`ViewerVideo.draw_into`), the other simulates, writes the caption and
+encodes (:meth:`ViewerVideo.open_output`, :meth:`ViewerVideo.caption_into`,
+:meth:`ViewerVideo.submit`). The output is checked when the backend is made, before
 anything is simulated. The video is encoded into a hidden partial file beside
 the output and renamed onto it when the last frame is in: an interrupt or a
 crash never leaves a broken file at the output path. PNG frames likewise go to
