@@ -17,7 +17,9 @@ simulation compiles (or loads) its kernels and is shown apart. Then ``--processe
 alternations of a ``cloth-sandbox render`` process and of ``bare_render.py``
 (the same bare loop as a process of its own, which imports only numpy and
 Taichi and reads the picture from a file) give the whole command's time against
-the bare loop's, start-up included on both sides.
+the bare loop's, start-up included on both sides. (The export rounds run in this process, where
+Taichi is already running, so they draw in line; the command draws in a process of its own,
+``sandbox/viewer/beside.py``, and only the ``--processes`` figures measure that.)
 
     python benchmarks/render_rate.py                     # the cape, 1280x720, 3 rounds of 60 frames
     python benchmarks/render_rate.py --frames 180 --rounds 5 --processes 3 --size 1280x720 [SCENE]

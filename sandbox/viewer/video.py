@@ -171,7 +171,6 @@ class ViewerVideo:
         self.ti_camera = ti.ui.Camera()
         self.camera = OrbitCamera.framing(*scene_bounds(sim), sim.scene.camera)
         self.renderer = SceneRenderer(sim)
-        self.name = sim.scene.name or "scene"
         self._scratch = np.empty((self.size[0], self.size[1], 4), np.uint8)  # GGUI's order, see frame_into
         # no frame to throw away first: the video draws no imgui panel (which GGUI lays out a frame
         # late), and the cape's and the tear's videos come out the same, bit for bit, without one
