@@ -19,7 +19,10 @@ import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
 
-__all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "FORCE", "DIFFERENTIAL", "DEFINITE"]
+__all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "RUN", "FORCE", "DIFFERENTIAL", "DEFINITE"]
+
+#: on the CPU, the grid path works in runs of up to this many columns of a row (its local arrays' length)
+RUN = 32
 
 # the spring passes: accelerations, the force's exact differential, its definite part
 FORCE, DIFFERENTIAL, DEFINITE = 0, 1, 2
@@ -88,13 +91,11 @@ class SpringForces:
         """Force on ``i`` of a spring (``stiffness``: ks, or ks / l0 for strain) with damper; none for coincident ends."""
         d = xj - xi
         length2 = d.norm_sqr()
-        f = ti.Vector.zero(self.dtype, 3)
-        if length2 > 1e-24:  # coincident ends: no defined direction, no force
-            inv_length = ti.rsqrt(length2)  # the one square root of the spring
-            r = d * inv_length
-            # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0
-            f = (stiffness * (length2 * inv_length - rest) + kd * (vj - vi).dot(r)) * r
-        return f
+        # coincident ends: no defined direction, no force (a select, not a branch, so that loops vectorise)
+        inv_length = ti.select(length2 > 1e-24, ti.rsqrt(ti.max(length2, 1e-24)), 0.0)  # the one square root
+        r = d * inv_length
+        # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0
+        return (stiffness * (length2 * inv_length - rest) + kd * (vj - vi).dot(r)) * r
 
     @ti.func
     def _spring_differential(self, rest, stiffness, kd, xi, xj, vi, vj, dxi, dxj, dvi, dvj, definite: ti.template()):
@@ -207,32 +208,35 @@ class SpringForces:
                 record = self._grid_spring[g, 2 * h]
                 table[h, 0], table[h, 1] = record.rest_length, record.ks
                 table[h, 2], table[h, 3] = record.kd, record.k_scale
-            ti.loop_config(serialize=self.serial_forces)
-            for k in range(nx * ny):
-                p = first + k
-                i, j = k % nx, k // nx
-                xp, vp = x[p], v[p]
-                for h in ti.static(range(len(GRID_OFFSETS) // 2)):
-                    di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+            if ti.static(self.grid_runs and not self.tearing):
+                self._grid_runs(mode, x, v, dx, dv, out, t, table, nx, ny, first)
+            else:
+                ti.loop_config(serialize=self.serial_forces)
+                for k in range(nx * ny):
+                    p = first + k
+                    i, j = k % nx, k // nx
+                    xp, vp = x[p], v[p]
+                    for h in ti.static(range(len(GRID_OFFSETS) // 2)):
+                        di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+                        f = ti.Vector.zero(self.dtype, 3)
+                        if 0 <= i + di < nx and 0 <= j + dj < ny:
+                            f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                           x, v, dx, dv, p, p + dj * nx + di, xp, vp)
+                            if ti.static(self.tearing):
+                                f *= self._intact(self._grid_id[p, h], xp, x[p + dj * nx + di], tear)
+                        self._grid_force[p, h] = f
+                # ... then each particle gathers its twelve: +f from its own, -f from its neighbours'
+                ti.loop_config(serialize=self.serial_forces)
+                for k in range(nx * ny):
+                    p = first + k
+                    i, j = k % nx, k // nx
                     f = ti.Vector.zero(self.dtype, 3)
-                    if 0 <= i + di < nx and 0 <= j + dj < ny:
-                        f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
-                                       x, v, dx, dv, p, p + dj * nx + di, xp, vp)
-                        if ti.static(self.tearing):
-                            f *= self._intact(self._grid_id[p, h], xp, x[p + dj * nx + di], tear)
-                    self._grid_force[p, h] = f
-            # ... then each particle gathers its twelve: +f from its own, -f from its neighbours'
-            ti.loop_config(serialize=self.serial_forces)
-            for k in range(nx * ny):
-                p = first + k
-                i, j = k % nx, k // nx
-                f = ti.Vector.zero(self.dtype, 3)
-                for h in ti.static(range(len(GRID_OFFSETS) // 2)):
-                    di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
-                    f += self._grid_force[p, h]
-                    if 0 <= i - di < nx and 0 <= j - dj < ny:
-                        f -= self._grid_force[p - dj * nx - di, h]
-                self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
+                    for h in ti.static(range(len(GRID_OFFSETS) // 2)):
+                        di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+                        f += self._grid_force[p, h]
+                        if 0 <= i - di < nx and 0 <= j - dj < ny:
+                            f -= self._grid_force[p - dj * nx - di, h]
+                    self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
         if ti.static(self.n_loose > 0):
             ti.loop_config(serialize=self.serial_forces)
             for k in range(self.n_loose):
@@ -247,6 +251,64 @@ class SpringForces:
                     else:
                         f -= self.spring_force[-s - 1]
                 self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
+
+    @ti.func
+    def _grid_runs(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(), ny: ti.template(),
+                   first: ti.template()):
+        """The grid path on the CPU: a cloth in runs of up to :data:`RUN` columns of a row.
+
+        Every loop over a run's columns reads fields and writes only local arrays, so LLVM
+        vectorises it (a loop that stores to a field does not: to LLVM the store might move the
+        field's base pointer). So each particle sums its twelve springs itself, in the order of
+        :data:`GRID_OFFSETS`, and stores nothing between: twice the spring evaluations of the
+        per-particle path, at a fraction of the cost. A spring seen from its other end is the exact
+        negative (IEEE rounding is symmetric), so the sums are the per-particle path's, bit for bit.
+        """
+        runs = ti.static((nx + RUN - 1) // RUN)
+        inner = ti.static(max(ny - 4, 0))  # rows 2 .. ny - 3: every neighbour of a column is on the cloth
+        ti.loop_config(serialize=self.serial_forces)
+        for c in range(inner * runs):
+            self._grid_run(mode, x, v, dx, dv, out, t, table, nx, ny, first, 2 + c // runs, (c % runs) * RUN, True)
+        ti.loop_config(serialize=self.serial_forces)
+        for c in range((ny - inner) * runs):
+            r = c // runs
+            self._grid_run(mode, x, v, dx, dv, out, t, table, nx, ny, first, r if r < 2 else r + inner,
+                           (c % runs) * RUN, False)
+
+    @ti.func
+    def _grid_run(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(), ny: ti.template(),
+                  first: ti.template(), j, i0, inner: ti.template()):
+        # one run: columns i0 .. i0 + m - 1 of row j
+        m, row = ti.min(self._run_length[None], nx - i0), first + j * nx + i0
+        fx = ti.Vector.zero(self.dtype, RUN)
+        fy = ti.Vector.zero(self.dtype, RUN)
+        fz = ti.Vector.zero(self.dtype, RUN)
+        for e in ti.static(range(len(GRID_OFFSETS))):
+            di, dj = ti.static(GRID_OFFSETS[e][0], GRID_OFFSETS[e][1])
+            h, o = ti.static(e // 2, dj * nx + di)
+            if ti.static(inner):
+                # every column, those whose neighbour is off the row (on the next or the last) masked:
+                # a loop of the same length for every spring
+                for l in range(m):
+                    p = row + l
+                    f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                   x, v, dx, dv, p, p + o, x[p], v[p])
+                    if ti.static(di != 0):
+                        f = ti.select((i0 + l + di >= 0) & (i0 + l + di < nx), f, 0.0)
+                    fx[l] += f[0]
+                    fy[l] += f[1]
+                    fz[l] += f[2]
+            else:
+                if 0 <= j + dj < ny:  # the first and last two rows: only the columns whose neighbour exists
+                    for l in range(ti.max(0, -di - i0), ti.min(m, nx - di - i0)):
+                        p = row + l
+                        f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                       x, v, dx, dv, p, p + o, x[p], v[p])
+                        fx[l] += f[0]
+                        fy[l] += f[1]
+                        fz[l] += f[2]
+        for l in range(m):
+            self._finish_particle(mode, x, v, dx, dv, out, row + l, ti.Vector([fx[l], fy[l], fz[l]]), t)
 
     @ti.func
     def _intact(self, s, xi, xj, tear: ti.template()):

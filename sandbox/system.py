@@ -15,7 +15,7 @@ import taichi as ti
 
 from . import runtime
 from .build import SystemArrays
-from .forces import GRID_OFFSETS, ForceTerm, SpringForces, is_fused_term
+from .forces import GRID_OFFSETS, RUN, ForceTerm, SpringForces, is_fused_term
 from .kernels import copy
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
@@ -53,7 +53,8 @@ class ParticleSystem(SpringForces):
     Stable attributes (plugin API):
         n, n_springs: number of particles and springs.
         dtype: the Taichi float type of the run (``ti.f32`` or ``ti.f64``).
-        x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)``.
+        x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)`` (in :attr:`layout`;
+            :meth:`vector_field` makes more fields like them).
         mass, inv_mass: [kg] and [1/kg]; ``inv_mass == 0`` marks a pinned particle.
         a: acceleration scratch field [m/s^2] for integrators that need one.
         springs: one struct per spring (``i``, ``j``, ``rest_length``, ``ks``, ``kd``, ``k_scale``);
@@ -95,10 +96,20 @@ class ParticleSystem(SpringForces):
         #: serialize the force passes (about ten times the work per particle); a compiled frame is one kernel
         self.serial_forces = on_cpu and (self.n <= SERIAL_FORCE_PARTICLES or _threads() <= SERIAL_CPU_THREADS)
 
+        #: the grid path in runs of columns that LLVM vectorises (see SpringForces._grid_runs), where the
+        #: force passes run serially on the CPU (a GPU's threads are its lanes, and a parallel CPU loop
+        #: wants more items than a cloth has runs)
+        self.grid_runs = self.serial_forces
+        has_grid = grid and any(b.type == "cloth" for b in arrays.bodies)
+        #: the layout of x, v and :meth:`vector_field`: a structure of arrays where the runs read
+        #: neighbours column by column (one vector load, not three interleaved: 128x128 cloth on the
+        #: 2-core VM, a force pass 436 us against 707), else Taichi's default
+        self.layout = ti.Layout.SOA if self.grid_runs and has_grid else ti.Layout.AOS
+
         n, s = self.n, max(self.n_springs, 1)
-        self.x = ti.Vector.field(3, fp, n)
-        self.v = ti.Vector.field(3, fp, n)
-        self.a = ti.Vector.field(3, fp, n)
+        self.x = self.vector_field()
+        self.v = self.vector_field()
+        self.a = self.vector_field()
         self.mass = ti.field(fp, n)
         self.inv_mass = ti.field(fp, n)
         record = ti.types.struct(i=ti.i32, j=ti.i32, rest_length=fp, ks=fp, kd=fp, k_scale=fp)
@@ -108,6 +119,9 @@ class ParticleSystem(SpringForces):
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
         runtime.write(self._set_env)
         self._sum3 = ti.Vector.field(3, fp, ())
+        # the runs' length as a runtime value: a constant trip count would be unrolled, not vectorised
+        self._run_length = ti.field(ti.i32, ())
+        runtime.write(lambda: self._run_length.fill(RUN))
 
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
@@ -142,6 +156,11 @@ class ParticleSystem(SpringForces):
         self._tear_at = tear_at
         self._allocate_tearing()
         runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
+
+    def vector_field(self):
+        """A new ``ti.Vector.field(3)`` of one vector per particle, in :attr:`x`'s layout (for an
+        integrator's trial states: the force pass reads them fastest in that layout)."""
+        return ti.Vector.field(3, self.dtype, self.n, layout=self.layout)
 
     def _allocate_tearing(self) -> None:
         # 1 for an intact spring, 0 for a broken one, by global spring index; each spring's breaking
