@@ -21,9 +21,6 @@ from .build import BENDING, SHEAR, STRUCTURAL
 
 __all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "RUN", "FORCE", "DIFFERENTIAL", "DEFINITE"]
 
-#: on the CPU, the grid path works in runs of up to this many columns of a row (its local arrays' length)
-RUN = 32
-
 # the spring passes: accelerations, the force's exact differential, its definite part
 FORCE, DIFFERENTIAL, DEFINITE = 0, 1, 2
 
@@ -32,6 +29,12 @@ FORCE, DIFFERENTIAL, DEFINITE = 0, 1, 2
 GRID_OFFSETS = ((1, 0, STRUCTURAL), (-1, 0, STRUCTURAL), (0, 1, STRUCTURAL), (0, -1, STRUCTURAL),
                 (1, 1, SHEAR), (-1, -1, SHEAR), (-1, 1, SHEAR), (1, -1, SHEAR),
                 (2, 0, BENDING), (-2, 0, BENDING), (0, 2, BENDING), (0, -2, BENDING))
+
+#: on the CPU, the grid path works in strips of up to this many columns (its local arrays' length)
+RUN = 32
+# (SpringForces._grid_runs keeps the springs of the last two rows: every +offset reaches at most two
+# rows down, and only (0, 2) two)
+assert [dj for _, dj, _ in GRID_OFFSETS[::2]] == [0, 1, 1, 1, 0, 2]
 
 
 @ti.data_oriented
@@ -255,60 +258,72 @@ class SpringForces:
     @ti.func
     def _grid_runs(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(), ny: ti.template(),
                    first: ti.template()):
-        """The grid path on the CPU: a cloth in runs of up to :data:`RUN` columns of a row.
+        """The grid path on the CPU: a cloth in strips of up to :data:`RUN` columns, walked row by row.
 
-        Every loop over a run's columns reads fields and writes only local arrays, so LLVM
+        Every loop over a row of a strip reads fields and writes only local arrays, so LLVM
         vectorises it (a loop that stores to a field does not: to LLVM the store might move the
-        field's base pointer). So each particle sums its twelve springs itself, in the order of
-        :data:`GRID_OFFSETS`, and stores nothing between: twice the spring evaluations of the
-        per-particle path, at a fraction of the cost. A spring seen from its other end is the exact
-        negative (IEEE rounding is symmetric), so the sums are the per-particle path's, bit for bit.
+        field's base pointer); only the last loop, which stores each particle's result, is scalar.
+        Each spring is evaluated once, as on the per-particle path: a row keeps its springs
+        towards +offsets in local arrays (lane ``k`` is column ``i0 - 2 + k``: the strip's columns
+        and two more on either side), and the next two rows take their springs towards -offsets
+        from there. The sums run in the per-particle path's order.
         """
-        runs = ti.static((nx + RUN - 1) // RUN)
-        inner = ti.static(max(ny - 4, 0))  # rows 2 .. ny - 3: every neighbour of a column is on the cloth
+        W, H = ti.static(RUN + 4, len(GRID_OFFSETS) // 2)
         ti.loop_config(serialize=self.serial_forces)
-        for c in range(inner * runs):
-            self._grid_run(mode, x, v, dx, dv, out, t, table, nx, ny, first, 2 + c // runs, (c % runs) * RUN, True)
-        ti.loop_config(serialize=self.serial_forces)
-        for c in range((ny - inner) * runs):
-            r = c // runs
-            self._grid_run(mode, x, v, dx, dv, out, t, table, nx, ny, first, r if r < 2 else r + inner,
-                           (c % runs) * RUN, False)
-
-    @ti.func
-    def _grid_run(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(), ny: ti.template(),
-                  first: ti.template(), j, i0, inner: ti.template()):
-        # one run: columns i0 .. i0 + m - 1 of row j
-        m, row = ti.min(self._run_length[None], nx - i0), first + j * nx + i0
-        fx = ti.Vector.zero(self.dtype, RUN)
-        fy = ti.Vector.zero(self.dtype, RUN)
-        fz = ti.Vector.zero(self.dtype, RUN)
-        for e in ti.static(range(len(GRID_OFFSETS))):
-            di, dj = ti.static(GRID_OFFSETS[e][0], GRID_OFFSETS[e][1])
-            h, o = ti.static(e // 2, dj * nx + di)
-            if ti.static(inner):
-                # every column, those whose neighbour is off the row (on the next or the last) masked:
-                # a loop of the same length for every spring
-                for l in range(m):
-                    p = row + l
-                    f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
-                                   x, v, dx, dv, p, p + o, x[p], v[p])
-                    if ti.static(di != 0):
-                        f = ti.select((i0 + l + di >= 0) & (i0 + l + di < nx), f, 0.0)
-                    fx[l] += f[0]
-                    fy[l] += f[1]
-                    fz[l] += f[2]
-            else:
-                if 0 <= j + dj < ny:  # the first and last two rows: only the columns whose neighbour exists
-                    for l in range(ti.max(0, -di - i0), ti.min(m, nx - di - i0)):
-                        p = row + l
-                        f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
-                                       x, v, dx, dv, p, p + o, x[p], v[p])
-                        fx[l] += f[0]
-                        fy[l] += f[1]
-                        fz[l] += f[2]
-        for l in range(m):
-            self._finish_particle(mode, x, v, dx, dv, out, row + l, ti.Vector([fx[l], fy[l], fz[l]]), t)
+        for strip in range(ti.static((nx + RUN - 1) // RUN)):
+            i0 = strip * RUN
+            # (read at run time: with a constant trip count LLVM unrolls the row loops instead)
+            m = ti.min(self._run_length[None], nx - i0)
+            # per spring family h and axis: this row's springs, the last row's; and the row before
+            # that's for the one family that reaches two rows down, (0, 2)
+            here = [[ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
+            last = [[ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
+            before = [ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))]
+            total = [ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))]
+            for j in range(ny):
+                row = first + j * nx + i0 - 2  # the particle of lane 0
+                for h in ti.static(range(H)):
+                    di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+                    # the lanes read of this family: the strip's columns, and those whose -offset
+                    # neighbours they are (di to the left, or one to the right for di = -1)
+                    lo, hi_extra = ti.static(2 - max(di, 0), max(-di, 0))
+                    for k in range(lo, m + 2 + hi_extra):
+                        for a in ti.static(range(3)):
+                            here[h][a][k] = 0.0
+                    if j + dj < ny:  # the columns whose neighbour (i + di, j + dj) is on the cloth
+                        for k in range(ti.max(lo, 2 - i0, 2 - i0 - di),
+                                       ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)):
+                            p = row + k
+                            f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                           x, v, dx, dv, p, p + dj * nx + di, x[p], v[p])
+                            for a in ti.static(range(3)):
+                                here[h][a][k] = f[a]
+                # each particle: +f of its six springs, -f of the six its neighbours hold towards it
+                for k in range(2, m + 2):
+                    for a in ti.static(range(3)):
+                        f = ti.cast(0.0, self.dtype)
+                        for h in ti.static(range(H)):
+                            di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
+                            f += here[h][a][k]
+                            if ti.static(dj == 0):
+                                f -= here[h][a][k - di]
+                            elif ti.static(dj == 1):
+                                f -= last[h][a][k - di]
+                            else:  # (0, 2)
+                                f -= before[a][k - di]
+                        total[a][k] = f
+                for k in range(2, m + 2):
+                    self._finish_particle(mode, x, v, dx, dv, out, row + k,
+                                          ti.Vector([total[0][k], total[1][k], total[2][k]]), t)
+                # the next two rows read this row's springs down
+                for k in range(W):
+                    for a in ti.static(range(3)):
+                        for h in ti.static(range(H)):
+                            if ti.static(GRID_OFFSETS[2 * h][1] == 2):
+                                before[a][k] = last[h][a][k]
+                        for h in ti.static(range(H)):
+                            if ti.static(GRID_OFFSETS[2 * h][1] > 0):
+                                last[h][a][k] = here[h][a][k]
 
     @ti.func
     def _intact(self, s, xi, xj, tear: ti.template()):

@@ -80,6 +80,36 @@ def test_grid_path_equals_general_path_and_the_taichi_example():
     np.testing.assert_allclose(system.a.to_numpy(), expected, rtol=1e-10, atol=1e-10)
 
 
+@pytest.mark.parametrize("nx, ny", [(37, 7), (2, 3)])
+def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_path(nx, ny):
+    # (37, 7): a strip of RUN columns and a narrower one, rows with neighbours on all sides; (2, 3): narrow
+    sandbox.init("cpu", "f64")
+    scene = sandbox.load_scene(small_cloth(nx=nx, ny=ny))
+    arrays = build_arrays(scene)
+    rng = np.random.default_rng(nx)
+    dx, dv = rng.normal(size=(len(arrays.positions), 3)), rng.normal(size=(len(arrays.positions), 3))
+    results = {}
+    for path in ("strips", "per particle", "general"):
+        system = ParticleSystem(arrays, scene.gravity, 0.05, grid=path != "general")
+        if path == "per particle":
+            system.grid_runs = False   # (read when the kernels compile: the GPU's path)
+        assert bool(system.grids) == (path != "general") and system.grid_runs == (path != "per particle")
+        perturbed(system, seed=nx)
+        system.eval_acceleration(system.x, system.v, system.a)
+        out = [system.a.to_numpy()]
+        fields = [system.vector_field() for _ in range(3)]
+        fields[0].from_numpy(dx)
+        fields[1].from_numpy(dv)
+        for definite in (False, True):
+            system.eval_force_differential(system.x, system.v, fields[0], fields[1], fields[2], definite=definite)
+            out.append(fields[2].to_numpy())
+        results[path] = out
+    assert np.abs(results["strips"][0]).max() > 10.0 and np.abs(results["strips"][1]).max() > 10.0
+    for path in ("per particle", "general"):
+        for got, want in zip(results["strips"], results[path]):   # round-off of the sums' order
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+
 CAPE = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
 
 
