@@ -94,11 +94,14 @@ class SpringForces:
         """Force on ``i`` of a spring (``stiffness``: ks, or ks / l0 for strain) with damper; none for coincident ends."""
         d = xj - xi
         length2 = d.norm_sqr()
-        # coincident ends: no defined direction, no force (a select, not a branch, so that loops vectorise)
-        inv_length = ti.select(length2 > 1e-24, ti.rsqrt(ti.max(length2, 1e-24)), 0.0)  # the one square root
-        r = d * inv_length
-        # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0
-        return (stiffness * (length2 * inv_length - rest) + kd * (vj - vi).dot(r)) * r
+        length = ti.sqrt(ti.max(length2, 1e-24))  # the one square root of the spring
+        r = d * (1.0 / length)
+        # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0. (|d| - l0 from the
+        # square root itself is exactly 0 at rest, so a cloth at its rest lengths feels no force.)
+        f = (stiffness * (length - rest) + kd * (vj - vi).dot(r)) * r
+        # coincident ends (or a state gone NaN): no defined direction, no force; a select, not a
+        # branch, so that loops over springs vectorise
+        return ti.select(length2 > 1e-24, f, 0.0)
 
     @ti.func
     def _spring_differential(self, rest, stiffness, kd, xi, xj, vi, vj, dxi, dxj, dvi, dvj, definite: ti.template()):

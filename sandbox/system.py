@@ -53,10 +53,12 @@ class ParticleSystem(SpringForces):
     Stable attributes (plugin API):
         n, n_springs: number of particles and springs.
         dtype: the Taichi float type of the run (``ti.f32`` or ``ti.f64``).
-        x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)`` (in :attr:`layout`;
-            :meth:`vector_field` makes more fields like them).
+        x, v: positions [m] and velocities [m/s], ``ti.Vector.field(3)``, in the layout ``layout``
+            (a structure of arrays on the CPU when the system has a cloth, else Taichi's default).
         mass, inv_mass: [kg] and [1/kg]; ``inv_mass == 0`` marks a pinned particle.
         a: acceleration scratch field [m/s^2] for integrators that need one.
+        vector_field(): a new per-particle ``ti.Vector.field(3)`` in the layout of ``x``: for an
+            integrator's trial states, which the force pass reads fastest in that layout.
         springs: one struct per spring (``i``, ``j``, ``rest_length``, ``ks``, ``kd``, ``k_scale``);
             ``rest_length``, ``ks``, ``kd`` are views of its members. ``k_scale`` is
             ``1 / l0`` for the strain model and 1 for hooke.
