@@ -7,7 +7,9 @@ physics at a trial state, for compiled steps (``ti.func`` s: :meth:`SpringForces
 
 - the **grid path** for ``type: cloth``: a cloth's springs are implicit in its grid, so each
   particle's six springs towards +offsets are evaluated once (the stencil of Taichi's
-  ``mass_spring_3d_ggui.py``) and each particle gathers its twelve;
+  ``mass_spring_3d_ggui.py``) and each particle gathers its twelve: on the CPU in strips of
+  columns that LLVM vectorises (:meth:`SpringForces._grid_runs`), on a GPU and for a cloth that
+  can tear particle by particle;
 - the **general path** for ``type: particles``: springs are packed records, evaluated once each
   into a per-spring force field and gathered per particle over a signed CSR adjacency.
 
@@ -214,9 +216,9 @@ class SpringForces:
                 record = self._grid_spring[g, 2 * h]
                 table[h, 0], table[h, 1] = record.rest_length, record.ks
                 table[h, 2], table[h, 3] = record.kd, record.k_scale
-            if ti.static(self.grid_runs and not self.tearing):
+            if ti.static(self.grid_runs and not self.tearing):   # the CPU: vectorised strips
                 self._grid_runs(mode, x, v, dx, dv, out, t, table, nx, ny, first)
-            else:
+            else:   # particle by particle (GPU threads; a spring that breaks has one writer)
                 ti.loop_config(serialize=self.serial_forces)
                 for k in range(nx * ny):
                     p = first + k
