@@ -69,10 +69,10 @@ class NewtonCG(Integrator):
         self.tolerance, self.max_iterations = float(params.tolerance), params.max_iterations
 
     def bind(self, system) -> None:
-        n, fp = system.n, system.dtype
+        fp = system.dtype
         # dv (the unknown), residual, search direction, its product, the trial dx and dv, their df
-        self.dv, self.r, self.p, self.q = (ti.Vector.field(3, fp, n) for _ in range(4))
-        self.dx_trial, self.dv_trial, self.df = (ti.Vector.field(3, fp, n) for _ in range(3))
+        self.dv, self.r, self.p, self.q = (system.vector_field() for _ in range(4))
+        self.dx_trial, self.dv_trial, self.df = (system.vector_field() for _ in range(3))
         self._cg = ti.field(fp, 4)
         self._coef = ti.field(fp, 3)
         self._limits = ti.field(fp, 2)   # tolerance^2, max iterations: runtime values
@@ -271,8 +271,8 @@ class BDF2(NewtonCG):
     order, evaluations = 2, 1
 
     def bind(self, system) -> None:
-        self.x_prev = ti.Vector.field(3, system.dtype, system.n)
-        self.v_prev = ti.Vector.field(3, system.dtype, system.n)
+        self.x_prev = system.vector_field()
+        self.v_prev = system.vector_field()
         self.history = StepHistory(system.dtype)
         super().bind(system)
 

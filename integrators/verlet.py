@@ -30,7 +30,7 @@ class Verlet(Integrator):
     order, evaluations = 2, 1
 
     def bind(self, system) -> None:
-        self.a_prev = ti.Vector.field(3, system.dtype, system.n)
+        self.a_prev = system.vector_field()
         self.history = StepHistory(system.dtype)
         super().bind(system)
 
@@ -74,8 +74,8 @@ class VelocityVerlet(Integrator):
     order, evaluations = 2, 2
 
     def bind(self, system) -> None:
-        self.v_pred = ti.Vector.field(3, system.dtype, system.n)
-        self.a_new = ti.Vector.field(3, system.dtype, system.n)
+        self.v_pred = system.vector_field()
+        self.a_new = system.vector_field()
         super().bind(system)
 
     def plan(self) -> list:

@@ -293,13 +293,13 @@ class ExplicitRK(Integrator):
     tableau: ClassVar[ButcherTableau]
 
     def bind(self, system) -> None:
-        tab, n, fp = self.tableau, system.n, system.dtype
+        tab = self.tableau
         # k_i = (kx_i, kv_i): velocity and acceleration at stage i. A stage with an
         # all-zero row of 'a' is evaluated on the current state itself.
         self._on_state = [all(x == 0 for x in row) for row in tab.a]
-        self.kx = [system.v if here else ti.Vector.field(3, fp, n) for here in self._on_state]
-        self.kv = [ti.Vector.field(3, fp, n) for _ in range(tab.stages)]
-        self.xt = ti.Vector.field(3, fp, n) if not all(self._on_state) else system.x
+        self.kx = [system.v if here else system.vector_field() for here in self._on_state]
+        self.kv = [system.vector_field() for _ in range(tab.stages)]
+        self.xt = system.vector_field() if not all(self._on_state) else system.x
         super().bind(system)
 
     def plan(self) -> list:

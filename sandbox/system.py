@@ -57,6 +57,8 @@ class ParticleSystem(SpringForces):
             (a structure of arrays on the CPU when the system has a cloth, else Taichi's default).
         mass, inv_mass: [kg] and [1/kg]; ``inv_mass == 0`` marks a pinned particle.
         a: acceleration scratch field [m/s^2] for integrators that need one.
+        vector_field(): a new per-particle ``ti.Vector.field(3)`` in the layout of ``x``: for an
+            integrator's trial states, which the force pass reads fastest in that layout.
         springs: one struct per spring (``i``, ``j``, ``rest_length``, ``ks``, ``kd``, ``k_scale``);
             ``rest_length``, ``ks``, ``kd`` are views of its members. ``k_scale`` is
             ``1 / l0`` for the strain model and 1 for hooke.
@@ -101,17 +103,15 @@ class ParticleSystem(SpringForces):
         #: wants more items than a cloth has runs)
         self.grid_runs = self.serial_forces
         has_grid = grid and any(b.type == "cloth" for b in arrays.bodies)
-        #: the layout of x and v: a structure of arrays where the strips read neighbours column by
-        #: column (one vector load, not three interleaved: 128x128 cloth on the 2-core VM, a force
-        #: pass 436 us against 707), else Taichi's default. Other per-particle fields (a, the
-        #: integrators' trial states) keep Taichi's default: the per-particle updates, scalar loops
-        #: that store to fields, run faster there (RK4 on 128x128: 3.9 symplectic steps, not 4.9)
+        #: the layout of x, v and :meth:`vector_field`: a structure of arrays where the runs read
+        #: neighbours column by column (one vector load, not three interleaved: 128x128 cloth on the
+        #: 2-core VM, a force pass 436 us against 707), else Taichi's default
         self.layout = ti.Layout.SOA if self.grid_runs and has_grid else ti.Layout.AOS
 
         n, s = self.n, max(self.n_springs, 1)
-        self.x = ti.Vector.field(3, fp, n, layout=self.layout)
-        self.v = ti.Vector.field(3, fp, n, layout=self.layout)
-        self.a = ti.Vector.field(3, fp, n)
+        self.x = self.vector_field()
+        self.v = self.vector_field()
+        self.a = self.vector_field()
         self.mass = ti.field(fp, n)
         self.inv_mass = ti.field(fp, n)
         record = ti.types.struct(i=ti.i32, j=ti.i32, rest_length=fp, ks=fp, kd=fp, k_scale=fp)
@@ -158,6 +158,11 @@ class ParticleSystem(SpringForces):
         self._tear_at = tear_at
         self._allocate_tearing()
         runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
+
+    def vector_field(self):
+        """A new ``ti.Vector.field(3)`` of one vector per particle, in :attr:`x`'s layout (for an
+        integrator's trial states: the force pass reads them fastest in that layout)."""
+        return ti.Vector.field(3, self.dtype, self.n, layout=self.layout)
 
     def _allocate_tearing(self) -> None:
         # 1 for an intact spring, 0 for a broken one, by global spring index; each spring's breaking

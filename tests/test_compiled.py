@@ -4,7 +4,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import taichi as ti
 
 import sandbox
 from sandbox.build import build_arrays
@@ -98,7 +97,7 @@ def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_p
         perturbed(system, seed=nx)
         system.eval_acceleration(system.x, system.v, system.a)
         out = [system.a.to_numpy()]
-        fields = [ti.Vector.field(3, ti.f64, system.n) for _ in range(3)]
+        fields = [system.vector_field() for _ in range(3)]
         fields[0].from_numpy(dx)
         fields[1].from_numpy(dv)
         for definite in (False, True):
