@@ -8,7 +8,7 @@ physics at a trial state, for compiled steps (``ti.func`` s: :meth:`SpringForces
 - the **grid path** for ``type: cloth``: a cloth's springs are implicit in its grid, so each
   particle's six springs towards +offsets are evaluated once (the stencil of Taichi's
   ``mass_spring_3d_ggui.py``) and each particle gathers its twelve: on the CPU in strips of
-  columns that LLVM vectorises (:meth:`SpringForces._grid_runs`), on a GPU and for a cloth that
+  columns that LLVM vectorises (:meth:`SpringForces._grid_strips`), on a GPU and for a cloth that
   can tear particle by particle;
 - the **general path** for ``type: particles``: springs are packed records, evaluated once each
   into a per-spring force field and gathered per particle over a signed CSR adjacency.
@@ -21,7 +21,7 @@ import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
 
-__all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "RUN", "FORCE", "DIFFERENTIAL", "DEFINITE"]
+__all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "FORCE", "DIFFERENTIAL", "DEFINITE"]
 
 # the spring passes: accelerations, the force's exact differential, its definite part
 FORCE, DIFFERENTIAL, DEFINITE = 0, 1, 2
@@ -33,8 +33,8 @@ GRID_OFFSETS = ((1, 0, STRUCTURAL), (-1, 0, STRUCTURAL), (0, 1, STRUCTURAL), (0,
                 (2, 0, BENDING), (-2, 0, BENDING), (0, 2, BENDING), (0, -2, BENDING))
 
 #: on the CPU, the grid path works in strips of up to this many columns (its local arrays' length)
-RUN = 32
-# (SpringForces._grid_runs keeps the springs of the last two rows: every +offset reaches at most two
+STRIP = 32
+# (SpringForces._grid_strips keeps the springs of the last two rows: every +offset reaches at most two
 # rows down, and only (0, 2) two)
 assert [dj for _, dj, _ in GRID_OFFSETS[::2]] == [0, 1, 1, 1, 0, 2]
 
@@ -216,8 +216,8 @@ class SpringForces:
                 record = self._grid_spring[g, 2 * h]
                 table[h, 0], table[h, 1] = record.rest_length, record.ks
                 table[h, 2], table[h, 3] = record.kd, record.k_scale
-            if ti.static(self.grid_runs and not self.tearing):   # the CPU: vectorised strips
-                self._grid_runs(mode, x, v, dx, dv, out, t, table, nx, ny, first)
+            if ti.static(self.grid_strips and not self.tearing):   # the CPU: vectorised strips
+                self._grid_strips(mode, x, v, dx, dv, out, t, table, nx, ny, first)
             else:   # particle by particle (GPU threads; a spring that breaks has one writer)
                 ti.loop_config(serialize=self.serial_forces)
                 for k in range(nx * ny):
@@ -261,9 +261,9 @@ class SpringForces:
                 self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
 
     @ti.func
-    def _grid_runs(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(), ny: ti.template(),
-                   first: ti.template()):
-        """The grid path on the CPU: a cloth in strips of up to :data:`RUN` columns, walked row by row.
+    def _grid_strips(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(),
+                     ny: ti.template(), first: ti.template()):
+        """The grid path on the CPU: a cloth in strips of up to :data:`STRIP` columns, walked row by row.
 
         Every loop over a row of a strip reads fields and writes only local arrays, so LLVM
         vectorises it (a loop that stores to a field does not: to LLVM the store might move the
@@ -273,12 +273,12 @@ class SpringForces:
         and two more on either side), and the next two rows take their springs towards -offsets
         from there. The sums run in the per-particle path's order.
         """
-        W, H = ti.static(RUN + 4, len(GRID_OFFSETS) // 2)
+        W, H = ti.static(STRIP + 4, len(GRID_OFFSETS) // 2)
         ti.loop_config(serialize=self.serial_forces)
-        for strip in range(ti.static((nx + RUN - 1) // RUN)):
-            i0 = strip * RUN
+        for strip in range(ti.static((nx + STRIP - 1) // STRIP)):
+            i0 = strip * STRIP
             # (read at run time: with a constant trip count LLVM unrolls the row loops instead)
-            m = ti.min(self._run_length[None], nx - i0)
+            m = ti.min(self._strip_width[None], nx - i0)
             # per spring family h and axis: this row's springs, the last row's; and the row before
             # that's for the one family that reaches two rows down, (0, 2)
             here = [[ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]

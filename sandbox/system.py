@@ -15,7 +15,7 @@ import taichi as ti
 
 from . import runtime
 from .build import SystemArrays
-from .forces import GRID_OFFSETS, RUN, ForceTerm, SpringForces, is_fused_term
+from .forces import GRID_OFFSETS, STRIP, ForceTerm, SpringForces, is_fused_term
 from .kernels import copy
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
@@ -98,15 +98,15 @@ class ParticleSystem(SpringForces):
         #: serialize the force passes (about ten times the work per particle); a compiled frame is one kernel
         self.serial_forces = on_cpu and (self.n <= SERIAL_FORCE_PARTICLES or _threads() <= SERIAL_CPU_THREADS)
 
-        #: the grid path in runs of columns that LLVM vectorises (see SpringForces._grid_runs), where the
-        #: force passes run serially on the CPU (a GPU's threads are its lanes, and a parallel CPU loop
-        #: wants more items than a cloth has runs)
-        self.grid_runs = self.serial_forces
+        #: the grid path in strips of columns that LLVM vectorises (see SpringForces._grid_strips), where
+        #: the force passes run serially on the CPU (a GPU's threads are its lanes, and a parallel CPU
+        #: loop wants more items than a cloth has strips)
+        self.grid_strips = self.serial_forces
         has_grid = grid and any(b.type == "cloth" for b in arrays.bodies)
-        #: the layout of x, v and :meth:`vector_field`: a structure of arrays where the runs read
+        #: the layout of x, v and :meth:`vector_field`: a structure of arrays where the strips read
         #: neighbours column by column (one vector load, not three interleaved: 128x128 cloth on the
         #: 2-core VM, a force pass 436 us against 707), else Taichi's default
-        self.layout = ti.Layout.SOA if self.grid_runs and has_grid else ti.Layout.AOS
+        self.layout = ti.Layout.SOA if self.grid_strips and has_grid else ti.Layout.AOS
 
         n, s = self.n, max(self.n_springs, 1)
         self.x = self.vector_field()
@@ -121,9 +121,9 @@ class ParticleSystem(SpringForces):
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
         runtime.write(self._set_env)
         self._sum3 = ti.Vector.field(3, fp, ())
-        # the runs' length as a runtime value: a constant trip count would be unrolled, not vectorised
-        self._run_length = ti.field(ti.i32, ())
-        runtime.write(lambda: self._run_length.fill(RUN))
+        # the strips' width as a runtime value: a constant trip count would be unrolled, not vectorised
+        self._strip_width = ti.field(ti.i32, ())
+        runtime.write(lambda: self._strip_width.fill(STRIP))
 
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []

@@ -82,7 +82,7 @@ def test_grid_path_equals_general_path_and_the_taichi_example():
 
 @pytest.mark.parametrize("nx, ny", [(37, 7), (2, 3)])
 def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_path(nx, ny):
-    # (37, 7): a strip of RUN columns and a narrower one, rows with neighbours on all sides; (2, 3): narrow
+    # (37, 7): a strip of STRIP columns and a narrower one, rows with neighbours on all sides; (2, 3): narrow
     sandbox.init("cpu", "f64")
     scene = sandbox.load_scene(small_cloth(nx=nx, ny=ny))
     arrays = build_arrays(scene)
@@ -92,8 +92,8 @@ def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_p
     for path in ("strips", "per particle", "general"):
         system = ParticleSystem(arrays, scene.gravity, 0.05, grid=path != "general")
         if path == "per particle":
-            system.grid_runs = False   # (read when the kernels compile: the GPU's path)
-        assert bool(system.grids) == (path != "general") and system.grid_runs == (path != "per particle")
+            system.grid_strips = False   # (read when the kernels compile: the GPU's path)
+        assert bool(system.grids) == (path != "general") and system.grid_strips == (path != "per particle")
         perturbed(system, seed=nx)
         system.eval_acceleration(system.x, system.v, system.a)
         out = [system.a.to_numpy()]
