@@ -128,8 +128,6 @@ class ParticleSystem(SpringForces):
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
         self._grid_spring = record.field(shape=(max(len(self.grids), 1), len(GRID_OFFSETS)))
-        # the force of the spring from each cloth particle towards each of the six +offsets [N]
-        self._grid_force = ti.Vector.field(3, fp, (self.n if self.grids else 1, len(GRID_OFFSETS) // 2))
         # the general path: the springs of every other body, and the particles that gather them
         gridded = np.zeros(self.n, dtype=bool)
         on_grid = np.zeros(self.n_springs, dtype=bool)
@@ -172,6 +170,14 @@ class ParticleSystem(SpringForces):
         self._break_length2 = ti.field(self.dtype, max(t, 1))
         self._grid_id = ti.field(ti.i32, (self.n if self.tearing and self.grids else 1, len(GRID_OFFSETS) // 2))
         self._csr_id = ti.field(ti.i32, max(self.n_csr_springs, 1) if self.tearing else 1)
+        self._allocate_grid_force()
+
+    def _allocate_grid_force(self) -> None:
+        # the per-particle grid path's force of the spring from each cloth particle towards each of
+        # the six +offsets [N]: only where that path runs (a GPU, a cloth that can tear); the CPU's
+        # strips keep their springs in local arrays
+        full = self.grids and (not self.grid_strips or self.tearing)
+        self._grid_force = ti.Vector.field(3, self.dtype, (self.n if full else 1, len(GRID_OFFSETS) // 2))
 
     def enable_tearing(self) -> None:
         """Give every spring a broken flag, for a constraint that breaks the springs it holds (a

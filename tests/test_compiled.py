@@ -93,6 +93,7 @@ def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_p
         system = ParticleSystem(arrays, scene.gravity, 0.05, grid=path != "general")
         if path == "per particle":
             system.grid_strips = False   # (read when the kernels compile: the GPU's path)
+            system._allocate_grid_force()
         assert bool(system.grids) == (path != "general") and system.grid_strips == (path != "per particle")
         perturbed(system, seed=nx)
         system.eval_acceleration(system.x, system.v, system.a)
