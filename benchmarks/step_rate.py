@@ -24,7 +24,7 @@ so no candidate shares Taichi's runtime with another. A figure, not a test:
 the machine is shared and noisy.
 
 In one process the baseline shares cloth-sandbox's Taichi runtime and its settings
-(``sandbox.runtime.ADVANCED_OPTIMIZATION`` off, which slows the example's kernel); with
+(``sandbox.runtime.CFG_OPTIMIZATION`` off, Taichi's control-flow-graph passes); with
 ``--separate`` it runs under Taichi's defaults, as the example does: that is the fair figure.
 
 Note: run as a script, the example picks ``ti.vulkan`` whenever Taichi was built
@@ -94,7 +94,7 @@ def make_run(label: str, arch: str, ball: bool, own_runtime: bool = False):
     """A function of ``steps`` that runs one candidate (in this process).
 
     ``own_runtime``: the baseline gets ``ti.init`` as the example calls it (Taichi's defaults),
-    not cloth-sandbox's runtime, whose settings (no advanced IR optimisation) would slow it.
+    not cloth-sandbox's runtime, whose settings (no control-flow-graph IR passes) might slow it.
     """
     if own_runtime and label == "taichi example (baseline)":
         ti.init(arch=getattr(ti, arch), log_level=ti.WARN)

@@ -20,11 +20,15 @@ class BackendError(RuntimeError):
     """The requested Taichi backend is not available on this machine."""
 
 
-#: Taichi's own IR optimisation passes. A compiled step is one large kernel, and those passes
-#: grow faster than its size: on the cape (2-core VM, cold cache) the first frame compiles in
-#: 1.4 s without them against 6.1 s with them, RK4 in 3.7 s against 25 s, for a step 181 -> 214 us
-#: slower by at most a fifth (LLVM still optimises; the 128x128 cloth runs as fast either way).
-ADVANCED_OPTIMIZATION = False
+#: Taichi's own IR optimisation passes, without their control-flow-graph part. A compiled step
+#: is one large kernel. The full passes grow faster than its size (RK4 on a 128x128 cloth, cold
+#: cache, 2-core VM: 10.5 s to compile without them, 128 s with them), almost all of it in the
+#: CFG store-to-load forwarding (``CFG_OPTIMIZATION``): 13.7 s with the other passes alone. Those
+#: keep the speed: each field access otherwise reloads Taichi's root pointer and redoes its address
+#: after every store (LLVM cannot know the store leaves the pointer alone), which made a
+#: symplectic Euler step of that cloth 445 us instead of 306, RK4's 2274 instead of 1267.
+ADVANCED_OPTIMIZATION = True
+CFG_OPTIMIZATION = False
 
 _current: tuple[str, str] | None = None  # (requested arch, precision)
 generation = 0  # bumped whenever the runtime is reset; fields of older generations are gone
@@ -101,7 +105,7 @@ def _start(archs, precision: str) -> str:
     with _quiet_stdout():  # ti.init prints "[Taichi] Starting on arch=..."
         ti.init(arch=archs if len(archs) > 1 else archs[0], default_fp=getattr(ti, precision),
                 default_ip=ti.i32, log_level=ti.WARN, random_seed=0,
-                advanced_optimization=ADVANCED_OPTIMIZATION)
+                advanced_optimization=ADVANCED_OPTIMIZATION, cfg_optimization=CFG_OPTIMIZATION)
     return backend()
 
 

@@ -31,7 +31,8 @@ PLUGINS = {
                 '    """Forgot its step."""\n', 5, 4, "defines neither plan() nor step()"),
     "compile": (KICK.format(name="compile_error", velocity="undefined_name[p]"), 5, 15,
                 "Name \"undefined_name\" is not defined"),
-    "nan": (KICK.format(name="makes_nan", velocity="self.system.v[p] / 0.0 * 0.0"), 5, None,
+    # (the square root of a negative number: Taichi's algebraic simplification folds v / 0 * 0 to 0)
+    "nan": (KICK.format(name="makes_nan", velocity="ti.sqrt(-1.0 - self.system.v[p].norm_sqr())"), 5, None,
             "produced a non-finite or runaway state"),
     "step_raises": (HEAD + textwrap.dedent('''\
         @sandbox.register_integrator("step_raises")
