@@ -3,7 +3,11 @@ self-collision against none, relaxation against force evaluations, and the cost 
 particle-step from 32² to 512² cloths.
 
 Usage: python benchmarks/costs.py [--arch cpu] [--rounds 5] [--sizes 32 64 128 256 512]
-       [--parts rk4 implicit self_collision relaxation sizes]
+       [--steps 40] [--parts rk4 implicit self_collision relaxation sizes]
+
+``--steps``: the steps of one ``Simulation.step`` call in the sizes part (40, about a frame of the
+128² cloth). Each call also pays its launch from Python (about 0.1-0.2 ms on the 2-core VM),
+a tenth of a 32² call of 40 steps: ``--steps 400`` leaves the step's own cost.
 
 Every figure is a median over interleaved rounds of the candidates it compares, in one
 process; ratios are of medians measured in the same run. A figure, not a test: the machine
@@ -94,6 +98,7 @@ def main():
     parser.add_argument("--arch", default="cpu")
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128, 256, 512])
+    parser.add_argument("--steps", type=int, default=40, help="steps a call in the sizes part")
     parser.add_argument("--parts", nargs="+", default=["rk4", "implicit", "self_collision", "relaxation", "sizes"],
                         choices=["rk4", "implicit", "self_collision", "relaxation", "sizes"])
     args = parser.parse_args()
@@ -113,7 +118,7 @@ def main():
     if "relaxation" in args.parts:
         relaxation(args.arch, args.rounds)
     if "sizes" in args.parts:
-        sizes(args.arch, args.rounds, args.sizes)
+        sizes(args.arch, args.rounds, args.sizes, args.steps)
 
 
 def relaxation(arch: str, rounds: int) -> None:
@@ -130,9 +135,10 @@ def relaxation(arch: str, rounds: int) -> None:
           f"= {relax10 / evaluation:.2f} force evaluations")
 
 
-def sizes(arch: str, rounds: int, sizes: list[int]) -> None:
+def sizes(arch: str, rounds: int, sizes: list[int], steps: int) -> None:
     sims = {n: sandbox.Simulation(cloth(n), arch=arch) for n in sizes}
-    t = seconds_per_step(sims, 40, rounds)
+    t = seconds_per_step(sims, steps, rounds)
+    print(f"{steps} steps a call")
     base = t[sizes[0]] / sizes[0] ** 2
     print(f"{'cloth':>9s} {'us/step':>9s} {'ns/particle-step':>17s} {'vs smallest':>12s}")
     for n in sizes:

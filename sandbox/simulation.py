@@ -17,7 +17,7 @@ from .obstacles import obstacles_from_scene
 from .plugins import PluginError
 from .registry import CONSTRAINTS, INTEGRATORS
 from .scene import Scene, SceneError, SceneIssue, load_scene
-from .step import CompiledStep
+from .step import CompiledStep, HandPath
 from .system import ParticleSystem, is_fused_term
 from .wind import Wind
 
@@ -85,6 +85,7 @@ class Simulation:
             paths = [path for _, path in groups] + [o.path for o in self.obstacles if o.moving]
             self.system.kinematics = Kinematics(paths, self.system.dtype)
             self._pins = PinDriver(self.system, groups, self.system.kinematics)
+            self._hand = HandPath(self.system.dtype)   # a dragged particle's path, for the compiled step
             self.solver = self._build_solver()
             #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
             self.wind = Wind(self.scene.wind)

@@ -31,9 +31,10 @@ force terms: each contributes ``ti.func`` s, and this module only orders them.
 
 import taichi as ti
 
+from . import runtime
 from .kernels import copy
 
-__all__ = ["CompiledStep", "UNROLLED_PASSES"]
+__all__ = ["CompiledStep", "HandPath", "UNROLLED_PASSES"]
 
 #: in step mode, up to this many relaxation passes (without a tolerance) run in the step's second launch
 UNROLLED_PASSES = 16
@@ -54,6 +55,7 @@ class CompiledStep:
         self.solver = simulation.solver
         self.pins = simulation._pins
         self.kinematics = simulation.system.kinematics
+        self.hand = simulation._hand
         #: the substep loop inside the kernel (serial), or one launch per step (parallel)
         self.frame_mode = self.system.serial_forces
         self.has_constraints = bool(self.solver)
@@ -73,69 +75,56 @@ class CompiledStep:
             self.pins.place(dt)
 
     @ti.func
-    def _hand(self, hand, fraction, sx, sy, sz, gx, gy, gz, speed):
-        # the dragged particle on the straight line from where it was to the mouse's target
-        start, goal = ti.Vector([sx, sy, sz]), ti.Vector([gx, gy, gz])
-        self.system.x[hand] = start + (goal - start) * fraction
-        self.system.v[hand] = (goal - start) * speed
+    def _place_hand(self, k, dt):
+        self.hand.place(self.system.x, self.system.v, k, dt)
 
     # -- frame mode ---------------------------------------------------------------------
 
     @ti.kernel
     def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, iterations: ti.i32,
-               tolerance: float, hand: ti.i32, k0: ti.i32, n_hand: ti.i32,
-               sx: float, sy: float, sz: float, gx: float, gy: float, gz: float):
-        # (the hand's points as scalars: see sandbox.kernels, rule 1)
+               tolerance: float):
+        # (few arguments: each costs the launch microseconds; the hand's path is in fields)
         ti.loop_config(serialize=True)
         for k in range(steps):
             self._integrate(poses, k, t0 + k * dt, dt)
             if ti.static(self.has_constraints):   # (with the integrator's position step, see Integrator)
                 self.solver.project_all(self.integrator.position_step(dt), iterations, tolerance)
-            if hand >= 0:
-                self._hand(hand, (k0 + k + 1) / n_hand, sx, sy, sz, gx, gy, gz, 1.0 / (n_hand * dt))
+            self._place_hand(k, dt)
 
     # -- step mode ----------------------------------------------------------------------
 
     @ti.kernel
-    def _step(self, poses: ti.types.ndarray(), k: ti.i32, t: float, dt: float, hand: ti.i32, fraction: float,
-              sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+    def _step(self, poses: ti.types.ndarray(), k: ti.i32, t: float, dt: float):
         self._integrate(poses, k, t, dt)
         if ti.static(self.has_constraints and not self.solver.particle_local):
             copy(self.system.x, self.solver.x_free, self.system.serial)
             self.solver.prepare(self.integrator.position_step(dt))
         if ti.static(not self.has_constraints):
-            if hand >= 0:
-                self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+            self._place_hand(k, dt)
 
     @ti.kernel
     def _pass(self, dt: float):
         self.solver.relax(self.integrator.position_step(dt))
 
     @ti.kernel
-    def _passes_finish(self, dt: float, passes: ti.template(), hand: ti.i32, fraction: float,
-                       sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+    def _passes_finish(self, dt: float, passes: ti.template(), k: ti.i32):
         # every pass in one launch (unrolled: a parallel loop cannot sit in a runtime loop of passes)
         h = self.integrator.position_step(dt)
         for _ in ti.static(range(passes)):
             self.solver.relax(h)
         self.solver.finish(h)
-        if hand >= 0:
-            self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+        self._place_hand(k, dt)
 
     @ti.kernel
-    def _local(self, dt: float, iterations: ti.i32, hand: ti.i32, fraction: float,
-               sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+    def _local(self, dt: float, iterations: ti.i32, k: ti.i32):
         # particle-local constraints: each particle's passes, friction and velocity fix in one loop
         self.solver.project_local(self.integrator.position_step(dt), iterations)
-        if hand >= 0:
-            self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+        self._place_hand(k, dt)
 
     @ti.kernel
-    def _finish(self, dt: float, hand: ti.i32, fraction: float,
-                sx: float, sy: float, sz: float, gx: float, gy: float, gz: float, speed: float):
+    def _finish(self, dt: float, k: ti.i32):
         self.solver.finish(self.integrator.position_step(dt))
-        if hand >= 0:
-            self._hand(hand, fraction, sx, sy, sz, gx, gy, gz, speed)
+        self._place_hand(k, dt)
 
     # -- driving ------------------------------------------------------------------------
 
@@ -147,24 +136,20 @@ class CompiledStep:
                 ``start + (goal - start) (k0 + k + 1) / n_drag`` after step ``k``.
         """
         poses = self.kinematics.table(t0, dt, steps)
-        hand, start, goal = (-1, (0.0,) * 3, (0.0,) * 3) if drag is None else drag
-        start, goal = [float(c) for c in start], [float(c) for c in goal]
+        self.hand.set(drag, k0, n_drag)
         solver = self.solver
         if self.frame_mode:
-            self._frame(poses, steps, t0, dt, solver.iterations if solver else 0,
-                        solver.tolerance if solver else 0.0, hand, k0, n_drag, *start, *goal)
+            self._frame(poses, steps, t0, dt, solver.iterations if solver else 0, solver.tolerance if solver else 0.0)
             if solver:
                 solver._iterations_used = None  # counted in the kernel; read when asked
             return
-        speed = 1.0 / (n_drag * dt)
         for k in range(steps):
-            fraction = (k0 + k + 1) / n_drag
-            self._step(poses, k, t0 + k * dt, dt, hand, fraction, *start, *goal, speed)
+            self._step(poses, k, t0 + k * dt, dt)
             if solver and solver.particle_local:
-                self._local(dt, solver.iterations, hand, fraction, *start, *goal, speed)
+                self._local(dt, solver.iterations, k)
                 solver._iterations_used = solver.iterations
             elif solver and solver.tolerance <= 0 and solver.iterations <= UNROLLED_PASSES:
-                self._passes_finish(dt, solver.iterations, hand, fraction, *start, *goal, speed)
+                self._passes_finish(dt, solver.iterations, k)
                 solver._iterations_used = solver.iterations
             elif solver:
                 used = 0
@@ -174,4 +159,53 @@ class CompiledStep:
                     if solver.tolerance > 0 and solver.residual(self.system) <= solver.tolerance:
                         break
                 solver._iterations_used = used
-                self._finish(dt, hand, fraction, *start, *goal, speed)
+                self._finish(dt, k)
+
+
+@ti.data_oriented
+class HandPath:
+    """Where a held particle goes during one ``Simulation.step`` call, in fields (a compiled step's
+    kernels then take no arguments for it, and each argument costs a launch microseconds; the
+    fields are written only while a particle is dragged, and once when it is let go).
+
+    After step ``k`` of the call the particle is at ``start + (goal - start) (k0 + k + 1) / n``
+    with the velocity ``(goal - start) / (n dt)``.
+
+    Args:
+        dtype: the simulation's float type. Allocate inside the simulation's ``runtime.batch()``.
+    """
+
+    def __init__(self, dtype):
+        self.index = ti.field(ti.i32, 3)   # the particle (-1: none), k0, n
+        self.points = ti.Vector.field(3, dtype, 2)   # start, goal
+        self._held = True   # (until the fields say otherwise)
+        runtime.write(lambda: self.set(None, 0, 1))
+
+    def set(self, drag, k0: int, n: int) -> None:
+        """``drag``: ``(particle, start, goal)`` or None (nothing held)."""
+        if drag is None:
+            if self._held:
+                self._write(-1, 0, 1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                self._held = False
+            return
+        particle, start, goal = drag
+        self._write(int(particle), int(k0), int(n), *(float(c) for c in start), *(float(c) for c in goal))
+        self._held = True
+
+    @ti.kernel
+    def _write(self, particle: ti.i32, k0: ti.i32, n: ti.i32, sx: float, sy: float, sz: float,
+               gx: float, gy: float, gz: float):
+        # (the points as scalars: see sandbox.kernels, rule 1)
+        self.index[0], self.index[1], self.index[2] = particle, k0, n
+        self.points[0] = ti.Vector([sx, sy, sz])
+        self.points[1] = ti.Vector([gx, gy, gz])
+
+    @ti.func
+    def place(self, x: ti.template(), v: ti.template(), k, dt):
+        """After step ``k`` of the call: the held particle on the straight line to the goal."""
+        p = self.index[0]
+        if p >= 0:
+            n = self.index[2]
+            start, goal = self.points[0], self.points[1]
+            x[p] = start + (goal - start) * ((self.index[1] + k + 1) / n)
+            v[p] = (goal - start) * (1.0 / (n * dt))
