@@ -31,7 +31,6 @@ force terms: each contributes ``ti.func`` s, and this module only orders them.
 
 import taichi as ti
 
-from . import runtime
 from .kernels import copy
 
 __all__ = ["CompiledStep", "HandPath", "UNROLLED_PASSES"]
@@ -164,9 +163,9 @@ class CompiledStep:
 
 @ti.data_oriented
 class HandPath:
-    """Where a held particle goes during one ``Simulation.step`` call, in fields (a compiled step's
-    kernels then take no arguments for it, and each argument costs a launch microseconds; the
-    fields are written only while a particle is dragged, and once when it is let go).
+    """Where a held particle goes during one ``Simulation.step`` call, in fields: a compiled step's
+    kernels then take no arguments for it (each argument adds microseconds to a launch), and the
+    fields are written only while a particle is dragged, and once when it is let go.
 
     After step ``k`` of the call the particle is at ``start + (goal - start) (k0 + k + 1) / n``
     with the velocity ``(goal - start) / (n dt)``.
@@ -176,10 +175,10 @@ class HandPath:
     """
 
     def __init__(self, dtype):
-        self.index = ti.field(ti.i32, 3)   # the particle (-1: none), k0, n
-        self.points = ti.Vector.field(3, dtype, 2)   # start, goal
-        self._held = True   # (until the fields say otherwise)
-        runtime.write(lambda: self.set(None, 0, 1))
+        # the held particle + 1 (0, as Taichi allocates it: none), k0, n; the start and the goal
+        self.index = ti.field(ti.i32, 3)
+        self.points = ti.Vector.field(3, dtype, 2)
+        self._held = False   # what the fields say, known on the host (no write while nothing is held)
 
     def set(self, drag, k0: int, n: int) -> None:
         """``drag``: ``(particle, start, goal)`` or None (nothing held)."""
@@ -196,14 +195,14 @@ class HandPath:
     def _write(self, particle: ti.i32, k0: ti.i32, n: ti.i32, sx: float, sy: float, sz: float,
                gx: float, gy: float, gz: float):
         # (the points as scalars: see sandbox.kernels, rule 1)
-        self.index[0], self.index[1], self.index[2] = particle, k0, n
+        self.index[0], self.index[1], self.index[2] = particle + 1, k0, n
         self.points[0] = ti.Vector([sx, sy, sz])
         self.points[1] = ti.Vector([gx, gy, gz])
 
     @ti.func
     def place(self, x: ti.template(), v: ti.template(), k, dt):
         """After step ``k`` of the call: the held particle on the straight line to the goal."""
-        p = self.index[0]
+        p = self.index[0] - 1
         if p >= 0:
             n = self.index[2]
             start, goal = self.points[0], self.points[1]

@@ -152,6 +152,9 @@ def test_a_dragged_particle_follows_the_hand_on_both_paths(fused):
     np.testing.assert_allclose(sim.positions()[p], goal, atol=1e-12)
     np.testing.assert_allclose(sim.velocities()[p], (goal - runner_start) / (10 * sim.dt), atol=1e-9)
     assert sim.runs_fused == fused
+    sim.step(1)                       # let go (still held: it coasts at the hand's velocity)
+    speed = (goal - runner_start) / (10 * sim.dt)
+    np.testing.assert_allclose(sim.positions()[p], goal + sim.dt * speed, atol=1e-12)
 
 
 def test_step_checks_its_argument_and_a_diverged_simulation_refuses_to_step():
