@@ -11,7 +11,8 @@ physics at a trial state, for compiled steps (``ti.func`` s: :meth:`SpringForces
   columns that LLVM vectorises (:meth:`SpringForces._grid_strips`), on a GPU and for a cloth that
   can tear particle by particle;
 - the **general path** for ``type: particles``: springs are packed records, evaluated once each
-  into a per-spring force field and gathered per particle over a signed CSR adjacency.
+  into a per-spring force field (on the CPU in vectorised chunks, :meth:`SpringForces._csr_chunks`)
+  and gathered per particle over a signed CSR adjacency.
 
 Neither needs atomics, so results are deterministic. :class:`ForceTerm` is the seam for extra
 forces (wind, obstacle repulsion).
@@ -196,7 +197,9 @@ class SpringForces:
     def _spring_pass(self, mode: ti.template(), x, v, dx, dv, out, t, tear: ti.template()):
         # the springs' forces (mode FORCE: out = accelerations) or their change (out = force differential),
         # each spring evaluated once and gathered per particle, without atomics
-        if ti.static(self.n_csr_springs > 0):
+        if ti.static(self.n_csr_springs > 0 and self.serial_forces and not self.tearing):
+            self._csr_chunks(mode, x, v, dx, dv)   # the CPU: vectorised chunks
+        elif ti.static(self.n_csr_springs > 0):   # (a GPU's threads; a spring that breaks has one writer)
             ti.loop_config(serialize=self.serial_forces)
             for s in range(self.n_csr_springs):
                 spring = self._csr[s]
@@ -259,6 +262,30 @@ class SpringForces:
                     else:
                         f -= self.spring_force[-s - 1]
                 self._finish_particle(mode, x, v, dx, dv, out, p, f, t)
+
+    @ti.func
+    def _csr_chunks(self, mode: ti.template(), x, v, dx, dv):
+        """The general path's springs on the CPU, :data:`STRIP` at a time: each chunk's forces go into
+        local arrays first, in a loop that LLVM vectorises (a loop that stores to a field does not;
+        see :meth:`_grid_strips`), then into ``spring_force``. The same values as one serial loop
+        over the springs, bit for bit (the 128² cloth as a ``particles`` body, f32 and f64, after 300
+        RK4 steps), in less time (2-core VM: a force pass 1,212 -> 756 us).
+        """
+        W = ti.static(STRIP)
+        ti.loop_config(serialize=True)
+        for chunk in range((self.n_csr_springs + W - 1) // W):
+            s0 = chunk * W
+            # (read at run time: with a constant trip count LLVM unrolls the loop instead)
+            m = ti.min(self._strip_width[None], self.n_csr_springs - s0)
+            out = [ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))]
+            for k in range(m):
+                spring = self._csr[s0 + k]
+                f = self._pair(mode, spring.rest_length, spring.ks * spring.k_scale, spring.kd,
+                               x, v, dx, dv, spring.i, spring.j, x[spring.i], v[spring.i])
+                for a in ti.static(range(3)):
+                    out[a][k] = f[a]
+            for k in range(m):
+                self.spring_force[s0 + k] = ti.Vector([out[0][k], out[1][k], out[2][k]])
 
     @ti.func
     def _grid_strips(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(),

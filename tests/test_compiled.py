@@ -82,6 +82,7 @@ def test_grid_path_equals_general_path_and_the_taichi_example():
 
 @pytest.mark.parametrize("nx, ny", [(37, 7), (2, 3)])
 def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_path(nx, ny):
+    # (and the general path's vectorised chunks give its one loop over the springs)
     # (37, 7): a strip of STRIP columns and a narrower one, rows with neighbours on all sides; (2, 3): narrow
     sandbox.init("cpu", "f64")
     scene = sandbox.load_scene(small_cloth(nx=nx, ny=ny))
@@ -89,12 +90,15 @@ def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_p
     rng = np.random.default_rng(nx)
     dx, dv = rng.normal(size=(len(arrays.positions), 3)), rng.normal(size=(len(arrays.positions), 3))
     results = {}
-    for path in ("strips", "per particle", "general"):
-        system = ParticleSystem(arrays, scene.gravity, 0.05, grid=path != "general")
+    for path in ("strips", "per particle", "general", "general, one loop"):
+        general = path.startswith("general")
+        system = ParticleSystem(arrays, scene.gravity, 0.05, grid=not general)
         if path == "per particle":
             system.grid_strips = False   # (read when the kernels compile: the GPU's path)
             system._allocate_grid_force()
-        assert bool(system.grids) == (path != "general") and system.grid_strips == (path != "per particle")
+        if path == "general, one loop":
+            system.serial_forces = False   # one (parallel) loop over the springs, not chunks of STRIP
+        assert bool(system.grids) == (not general) and system.grid_strips == (path != "per particle")
         perturbed(system, seed=nx)
         system.eval_acceleration(system.x, system.v, system.a)
         out = [system.a.to_numpy()]
@@ -109,6 +113,8 @@ def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_p
     for path in ("per particle", "general"):
         for got, want in zip(results["strips"], results[path]):   # round-off of the sums' order
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
+    for got, want in zip(results["general"], results["general, one loop"]):   # (a parallel loop rounds apart)
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
 
 
 CAPE = Path(__file__).resolve().parent.parent / "scenes" / "cape.yaml"
