@@ -82,7 +82,7 @@ class CompiledStep:
     @ti.kernel
     def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, iterations: ti.i32,
                tolerance: float):
-        # (few arguments: each costs the launch microseconds; the hand's path is in fields)
+        # (few arguments: each adds microseconds to the launch; the hand's path is in fields, HandPath)
         ti.loop_config(serialize=True)
         for k in range(steps):
             self._integrate(poses, k, t0 + k * dt, dt)
