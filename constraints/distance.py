@@ -41,6 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator, mode
 
 from sandbox import Constraint, register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
+from sandbox.kernels import norm3, norm_sqr3
 
 __all__ = ["Distance", "DistanceParams", "PairSelection", "colour_pairs", "TEAR_AT_DOC"]
 
@@ -286,7 +287,7 @@ class Distance(Constraint):
             for k in range(self.count):
                 i, j = self.ends[k][0], self.ends[k][1]
                 limit = reach * self.rest_length[k]
-                if self._intact(k) and (x[j] - x[i]).norm_sqr() > limit * limit:
+                if self._intact(k) and norm_sqr3(x[j] - x[i]) > limit * limit:
                     if ti.static(self.follows_springs):
                         self.system.spring_alive[self.spring[k]] = 0.0   # the spring breaks with it
                     else:
@@ -307,7 +308,7 @@ class Distance(Constraint):
         i, j = self.ends[k][0], self.ends[k][1]
         w_sum = w[i] + w[j]
         d = x[j] - x[i]
-        length2 = d.norm_sqr()
+        length2 = norm_sqr3(d)
         active = w_sum > 0 and length2 > 1e-24
         if ti.static(self.breaks):
             active = active and self._intact(k)
@@ -337,7 +338,7 @@ class Distance(Constraint):
             i, j = self.ends[k][0], self.ends[k][1]
             w_sum = w[i] + w[j]
             d = x[j] - x[i]
-            length = d.norm()
+            length = norm3(d)
             self.delta[k] = ti.Vector.zero(self.system.dtype, 3)
             self.active[k] = 0
             if w_sum > 0 and length > 1e-12 and self._intact(k):
@@ -386,7 +387,7 @@ class Distance(Constraint):
             for k in range(self.count):
                 i, j = self.ends[k][0], self.ends[k][1]
                 if self._intact(k):   # a broken pair violates nothing
-                    ti.atomic_max(worst, ti.abs(self._violation(k, (x[j] - x[i]).norm(), limit, inequality)))
+                    ti.atomic_max(worst, ti.abs(self._violation(k, norm3(x[j] - x[i]), limit, inequality)))
         return worst
 
     def _limit(self) -> tuple[float, int]:

@@ -31,6 +31,7 @@ from . import runtime
 from .constraint import Constraint
 from .obstacles import BOX, CAPSULE, PLANE, SPHERE
 from .forces import ForceTerm
+from .kernels import dot3, mat_t_vec, mat_vec, norm3
 
 __all__ = ["Collision"]
 
@@ -129,17 +130,17 @@ class Collision(Constraint, ForceTerm):
         n = ti.Vector([0.0, 1.0, 0.0], dt=self.system.dtype)
         d = ti.cast(0.0, self.system.dtype)
         if ti.static(kind == SPHERE):
-            length = q.norm()
+            length = norm3(q)
             d = length - radius
             if length > 1e-12:
                 n = q / length
         elif ti.static(kind == PLANE):
             n = axis
-            d = q.dot(axis)
+            d = dot3(q, axis)
         elif ti.static(kind == BOX):
             e = ti.abs(q) - half
             outside = ti.max(e, 0.0)
-            length = outside.norm()
+            length = norm3(outside)
             if length > 0:
                 d = length
                 n = (q - ti.math.clamp(q, -half, half)) / length
@@ -152,9 +153,9 @@ class Collision(Constraint, ForceTerm):
                 n = ti.Vector.zero(self.system.dtype, 3)
                 n[c] = 1.0 if q[c] >= 0 else -1.0
         elif ti.static(kind == CAPSULE):
-            s = ti.math.clamp(q.dot(axis), -half[0], half[0])
+            s = ti.math.clamp(dot3(q, axis), -half[0], half[0])
             r = q - s * axis
-            length = r.norm()
+            length = norm3(r)
             d = length - radius
             if length > 1e-12:
                 n = r / length
@@ -165,7 +166,7 @@ class Collision(Constraint, ForceTerm):
         """World point ``x`` in obstacle ``o``'s body frame, ``q = R^T (x - c)``."""
         q = x - self.center[o]
         if ti.static(self.turning[o]):
-            q = self.rot[o].transpose() @ q
+            q = mat_t_vec(self.rot[o], q)
         return q
 
     @ti.func
@@ -173,7 +174,7 @@ class Collision(Constraint, ForceTerm):
         """Body-frame direction ``d`` in the world, ``R d``."""
         out = d
         if ti.static(self.turning[o]):
-            out = self.rot[o] @ d
+            out = mat_vec(self.rot[o], d)
         return out
 
     # -- repulsion force (a fused ForceTerm) --------------------------------------------
@@ -188,9 +189,9 @@ class Collision(Constraint, ForceTerm):
             if depth > 0:
                 n = self._world(o, ti.Vector([nd[0], nd[1], nd[2]]))
                 # velocity of the surface point under the particle over the step
-                u = (x[p] - (self.center_prev[o] + self.rot_prev[o] @ q)) * self.inv_dt[None]
+                u = (x[p] - (self.center_prev[o] + mat_vec(self.rot_prev[o], q))) * self.inv_dt[None]
                 # f / m = (stiffness depth - damping v_n) n, never pulling
-                fn = self.stiffness[o] * depth - self.damping[o] * (v[p] - u).dot(n)
+                fn = self.stiffness[o] * depth - self.damping[o] * dot3(v[p] - u, n)
                 if fn > 0:
                     acc += fn * n
         return acc
@@ -209,9 +210,9 @@ class Collision(Constraint, ForceTerm):
                 g = ti.static(self.slots[o])
                 # an obstacle's pose: centre R c0 + d, rotation R (see Obstacle.pose_at)
                 self.rot_prev[o] = rot[0, g]
-                self.center_prev[o] = rot[0, g] @ self.center0[o] + off[0, g]
+                self.center_prev[o] = mat_vec(rot[0, g], self.center0[o]) + off[0, g]
                 self.rot[o] = rot[1, g]
-                self.center[o] = rot[1, g] @ self.center0[o] + off[1, g]
+                self.center[o] = mat_vec(rot[1, g], self.center0[o]) + off[1, g]
         if ti.static(self.has_friction):
             ti.loop_config(serialize=self.system.serial)
             for p in range(self.system.n):
@@ -261,13 +262,13 @@ class Collision(Constraint, ForceTerm):
             touched = self.contact[p]
             for o in ti.static(range(self.count)):
                 if touched == o and self.friction[o] > 0:
-                    q = self.rot[o].transpose() @ (x[p] - self.center[o])
+                    q = mat_t_vec(self.rot[o], x[p] - self.center[o])
                     nd = self._distance(o, q)
                     n = ti.Vector([nd[0], nd[1], nd[2]])
                     # displacement over the step relative to the surface, in the body frame
-                    step = q - self.rot_prev[o].transpose() @ (x_start[p] - self.center_prev[o])
-                    tangential = step - step.dot(n) * n
-                    length = tangential.norm()
+                    step = q - mat_t_vec(self.rot_prev[o], x_start[p] - self.center_prev[o])
+                    tangential = step - dot3(step, n) * n
+                    length = norm3(tangential)
                     cone = self.friction[o] * self.push[p]
                     if length > 0:
                         q -= tangential * ti.min(cone / length, 1.0)  # static inside the cone, else kinetic
@@ -275,7 +276,7 @@ class Collision(Constraint, ForceTerm):
                         depth = self.margin[o] - nd[3]
                         if depth > 0:
                             q += depth * ti.Vector([nd[0], nd[1], nd[2]])
-                        x[p] = self.center[o] + self.rot[o] @ q
+                        x[p] = self.center[o] + mat_vec(self.rot[o], q)
 
     @ti.func
     def worst(self):

@@ -21,6 +21,7 @@ forces (wind, obstacle repulsion).
 import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
+from .kernels import dot3, norm_sqr3
 
 __all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "FORCE", "DIFFERENTIAL", "DEFINITE"]
 
@@ -96,12 +97,12 @@ class SpringForces:
     def _spring_force(self, rest, stiffness, kd, xi, xj, vi, vj):
         """Force on ``i`` of a spring (``stiffness``: ks, or ks / l0 for strain) with damper; none for coincident ends."""
         d = xj - xi
-        length2 = d.norm_sqr()
+        length2 = norm_sqr3(d)
         length = ti.sqrt(ti.max(length2, 1e-24))  # the one square root of the spring
         r = d * (1.0 / length)
         # f_ij = ks (|d| - l0) r + kd ((v_j - v_i) . r) r on i; strain: ks / l0. (|d| - l0 from the
         # square root itself is exactly 0 at rest, so a cloth at its rest lengths feels no force.)
-        f = (stiffness * (length - rest) + kd * (vj - vi).dot(r)) * r
+        f = (stiffness * (length - rest) + kd * dot3(vj - vi, r)) * r
         # coincident ends (or a state gone NaN): no defined direction, no force; a select, not a
         # branch, so that loops over springs vectorise
         return ti.select(length2 > 1e-24, f, 0.0)
@@ -118,21 +119,21 @@ class SpringForces:
         conjugate-gradient solve needs.
         """
         d = xj - xi
-        length2 = d.norm_sqr()
+        length2 = norm_sqr3(d)
         df = ti.Vector.zero(self.dtype, 3)
         if length2 > 1e-24:
             inv_length = ti.rsqrt(length2)
             r = d * inv_length
             ddx, ddv = dxj - dxi, dvj - dvi
-            along = r.dot(ddx)
+            along = dot3(r, ddx)
             across = ddx - along * r
             geometric = 1.0 - rest * inv_length
             if ti.static(definite):
                 geometric = ti.max(geometric, 0.0)
-            df = stiffness * (along * r + geometric * across) + kd * r.dot(ddv) * r
+            df = stiffness * (along * r + geometric * across) + kd * dot3(r, ddv) * r
             if ti.static(not definite):
                 u = vj - vi
-                df += kd * inv_length * (u.dot(across) * r + u.dot(r) * across)
+                df += kd * inv_length * (dot3(u, across) * r + dot3(u, r) * across)
         return df
 
     @ti.func
@@ -364,7 +365,7 @@ class SpringForces:
         force stops on both ends at once, so momentum is kept. Each spring has one writer."""
         alive = self.spring_alive[s]
         if ti.static(tear):
-            if alive > 0 and (xj - xi).norm_sqr() > self._break_length2[s]:
+            if alive > 0 and norm_sqr3(xj - xi) > self._break_length2[s]:
                 alive = 0.0
                 self.spring_alive[s] = 0.0
         return alive

@@ -34,6 +34,13 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
    cape's first frame, for far fewer functions): :func:`memoise_function_source` reads each
    function once (0.17 -> 0.05 s of a 1.4 s first step).
 
+9. **Taichi's own small-matrix methods cost compile time at every call** (``@``, ``transpose``,
+   ``dot``, ``norm``, ``norm_sqr``): each is a generic ``ti.func`` over the operands' shapes that
+   the frontend transforms anew for every inlined copy, 1-9 ms a call on the 2-core VM, a third
+   of the cape's frame kernel's frontend. The kernels use :func:`dot3`, :func:`norm_sqr3`,
+   :func:`norm3`, :func:`mat_vec` and :func:`mat_t_vec` instead, which spell out the same sums in
+   the same order (so the same floating-point results).
+
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 """
@@ -41,7 +48,8 @@ the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 import numpy as np
 import taichi as ti
 
-__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source"]
+__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source",
+           "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -50,6 +58,40 @@ POSE_SIZE = 12
 def pack_pose(rotation, offset) -> np.ndarray:
     """``(R, d)`` as one row of :data:`POSE_SIZE` numbers (R row-major, then ``d``)."""
     return np.concatenate([np.asarray(rotation, dtype=np.float64).reshape(9), np.asarray(offset, dtype=np.float64)])
+
+
+@ti.func
+def dot3(a, b):
+    """``a . b`` of two 3-vectors (rule 9)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@ti.func
+def norm_sqr3(a):
+    """``|a|^2`` of a 3-vector (rule 9)."""
+    return a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+
+
+@ti.func
+def norm3(a):
+    """``|a|`` of a 3-vector (rule 9)."""
+    return ti.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+@ti.func
+def mat_vec(m, x):
+    """``m x`` for a 3 x 3 matrix and a 3-vector (rule 9)."""
+    return ti.Vector([m[0, 0] * x[0] + m[0, 1] * x[1] + m[0, 2] * x[2],
+                      m[1, 0] * x[0] + m[1, 1] * x[1] + m[1, 2] * x[2],
+                      m[2, 0] * x[0] + m[2, 1] * x[1] + m[2, 2] * x[2]])
+
+
+@ti.func
+def mat_t_vec(m, x):
+    """``m^T x`` for a 3 x 3 matrix and a 3-vector (rule 9)."""
+    return ti.Vector([m[0, 0] * x[0] + m[1, 0] * x[1] + m[2, 0] * x[2],
+                      m[0, 1] * x[0] + m[1, 1] * x[1] + m[2, 1] * x[2],
+                      m[0, 2] * x[0] + m[1, 2] * x[1] + m[2, 2] * x[2]])
 
 
 @ti.func

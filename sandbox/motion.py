@@ -23,7 +23,7 @@ import numpy as np
 import taichi as ti
 
 from . import runtime
-
+from .kernels import mat_vec
 from .scene import KeyframeMotion, Motion, OrbitMotion, OscillateMotion
 
 __all__ = ["MotionPath", "PinDriver", "rotation_matrix", "pin_groups"]
@@ -239,7 +239,7 @@ class PinDriver:
     @ti.func
     def _at(self, k, end):
         g = self.slot[k]
-        return self.kinematics.rot[end, g] @ self.x0[k] + self.kinematics.off[end, g]
+        return mat_vec(self.kinematics.rot[end, g], self.x0[k]) + self.kinematics.off[end, g]
 
     @ti.func
     def drive(self, dt):

@@ -30,7 +30,7 @@ def switch_integrator(sim, spec) -> None:
     system = sim.system
     # the previous integrator with its compiled step, put back as it was: compiling it again would read
     # its ti.funcs' source from the file, which may now hold the broken edit
-    previous = sim.integrator, sim._compiled, getattr(sim, "_compiled_key", None)
+    previous = sim._integrator_state()
     x, v, time, steps = sim.positions(), sim.velocities(), sim.time, sim.steps
 
     def restore():
@@ -43,7 +43,7 @@ def switch_integrator(sim, spec) -> None:
         sim.step(1)  # compiles the new step and runs it once
     except (Exception, SystemExit) as exc:  # noqa: BLE001 -- whatever the plugin did, the old one runs on
         restore()
-        sim.integrator, sim._compiled, sim._compiled_key = previous
+        sim._put_back(previous)
         sim.diverged = None
         if isinstance(exc, PluginError):
             raise

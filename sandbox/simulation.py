@@ -77,6 +77,10 @@ class Simulation:
         #: run fused parts as one compiled kernel per step or frame (False: every part from Python)
         self.fused = type(self).default_fused if fused is None else bool(fused)
         self._compiled: CompiledStep | None = None
+        # integrators switched away from, by (class, parameters): each with its compiled step, so
+        # switching back neither binds nor compiles again
+        self._kept: dict = {}
+        self._integrator_key = None
         with runtime.batch():  # every field of the simulation in one SNode tree
             self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
             #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``pose_at(t)`` gives each pose)
@@ -106,11 +110,15 @@ class Simulation:
     # -- integrators ----------------------------------------------------------
 
     def _install(self, spec, params: dict, from_scene: bool = False):
+        key = None
         if isinstance(spec, Integrator):  # an instance, configured by the caller
             instance = spec
         else:
             try:
-                instance = self._registry.get(spec)(**params)
+                cls = self._registry.get(spec)
+                key = (cls, repr(sorted(params.items())))
+                kept = self._kept.pop(key, None)
+                instance = kept[0] if kept else cls(**params)
             except PluginError as exc:
                 if from_scene:
                     raise SceneError([SceneIssue("integrator", str(exc))]) from None
@@ -119,10 +127,16 @@ class Simulation:
                 if from_scene:
                     raise SceneError([SceneIssue("integrator", f"bad parameters for '{spec}': {exc}")]) from None
                 raise TypeError(f"bad parameters for integrator '{spec}': {exc}") from None
-        with runtime.batch():
-            instance.bind(self.system)
-        self.integrator = instance
-        self._compiled = None
+        if self._integrator_key is not None:   # keep the one switched away from, compiled
+            self._kept[self._integrator_key] = (self.integrator, self._compiled, self._compiled_key)
+        if key is not None and kept:
+            instance.reset()   # (its history is of an earlier part of the run)
+            self._compiled, self._compiled_key = kept[1], kept[2]
+        else:
+            with runtime.batch():
+                instance.bind(self.system)
+            self._compiled = self._compiled_key = None
+        self.integrator, self._integrator_key = instance, key
 
     def _build_solver(self) -> ConstraintSolver:
         instances = []
@@ -141,8 +155,24 @@ class Simulation:
             raise SceneError([SceneIssue("constraints", str(exc))]) from None
         return solver
 
+    def _integrator_state(self) -> tuple:
+        """The integrator with its compiled step, for :meth:`_put_back` (a hot reload's undo)."""
+        return self.integrator, self._compiled, self._compiled_key, self._integrator_key
+
+    def _put_back(self, state: tuple) -> None:
+        """Make ``state`` (from :meth:`_integrator_state`) the integrator again; the one installed
+        since is dropped, not kept."""
+        self.integrator, self._compiled, self._compiled_key, self._integrator_key = state
+        if self._integrator_key is not None:
+            self._kept.pop(self._integrator_key, None)
+
     def set_integrator(self, spec, **params) -> None:
-        """Switch the integrator mid-run; positions, velocities and time are kept."""
+        """Switch the integrator mid-run; positions, velocities and time are kept.
+
+        The first switch to an integrator compiles the simulation's step for it (about a second
+        with a warm offline cache, see ``benchmarks/switch_rate.py``); a switch back to one used
+        before in this simulation, with the same parameters, reuses its compiled step.
+        """
         self._check_alive()
         self._install(spec, params)
 

@@ -20,6 +20,7 @@ import taichi as ti
 from . import runtime
 from .scene import WindSpec
 from .forces import ForceTerm
+from .kernels import dot3
 
 __all__ = ["Wind"]
 
@@ -82,7 +83,7 @@ class Wind(ForceTerm):
             d = ti.Vector([w[0], w[1], w[2]])
             speed = w[3]
             # gusts are advected with the air: the phase is constant along x - u t
-            phase = w[6] * (t - d.dot(x[p]) / speed)
+            phase = w[6] * (t - dot3(d, x[p]) / speed)
             g = 0.6 * ti.sin(phase) + 0.4 * ti.sin(2.31 * phase + 1.0)
             u = speed * (1.0 + w[5] * g) * d
             acc = w[4] * (u - v[p])   # a = coupling (u - v)
@@ -96,7 +97,7 @@ class Wind(ForceTerm):
         da = ti.Vector.zero(w.dtype, 3)
         if w[7] > 0:
             d = ti.Vector([w[0], w[1], w[2]])
-            phase = w[6] * (t - d.dot(x[p]) / w[3])
+            phase = w[6] * (t - dot3(d, x[p]) / w[3])
             slope = 0.6 * ti.cos(phase) + 0.924 * ti.cos(2.31 * phase + 1.0)  # dg / dphase
-            da = -w[4] * (w[5] * w[6] * slope * d.dot(dx[p]) * d + dv[p])
+            da = -w[4] * (w[5] * w[6] * slope * dot3(d, dx[p]) * d + dv[p])
         return da

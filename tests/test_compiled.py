@@ -147,6 +147,56 @@ def test_compiled_frame_and_step_modes_match_the_python_path_on_the_cape(method)
         assert runs[mode][2] == t and runs[mode][3] == used == 6
 
 
+class Rule38(sandbox.ExplicitRK):
+    """Kutta's 3/8 rule: stage 3 reads stages 0-2, so the stage loop keeps derivatives for later."""
+
+    order, evaluations = 4, 4
+    tableau = sandbox.ButcherTableau.of(a=[[0, 0, 0, 0], ["1/3", 0, 0, 0], ["-1/3", 1, 0, 0], [1, -1, 1, 0]],
+                                        b=["1/8", "3/8", "3/8", "1/8"], c=[0, "1/3", "2/3", 1])
+
+
+@pytest.mark.parametrize("method", ["midpoint", Rule38])
+def test_the_stage_loop_of_explicit_rk_gives_the_plan_stage_by_stage(method):
+    # frame mode runs the stages in a runtime loop around one force evaluation; the Python path
+    # runs the plan (the stages unrolled), and both compute the same operations in the same order
+    # (gusty wind: a force that depends on the stage's time)
+    scene = dict(small_cloth(), wind={"direction": [1.0, 0.0, 0.4], "speed": 3.0, "coupling": 0.8, "gust": 0.6,
+                                      "gust_frequency": 5.0})
+    runs = []
+    for fused in (True, False):
+        sim = sandbox.Simulation(scene, precision="f64", fused=fused)
+        sim.set_integrator(method if isinstance(method, str) else method())
+        assert sim.runs_fused == fused and sim.integrator._looped()
+        x0, _ = perturbed(sim.system)
+        sim.step(200)
+        runs.append((sim.positions(), sim.velocities()))
+    (x, v), (x_plan, v_plan) = runs
+    assert np.abs(x - x0).max() > 0.01   # it moved
+    np.testing.assert_allclose(x, x_plan, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(v, v_plan, rtol=0, atol=1e-10)
+
+
+def test_switching_back_to_an_integrator_reuses_its_compiled_step_and_forgets_its_history():
+    runs = []
+    for keep in (True, False):
+        sim = sandbox.Simulation(small_cloth(), precision="f64", integrator="verlet")
+        perturbed(sim.system)
+        sim.step(20)
+        verlet, compiled = sim.integrator, sim._compiled
+        sim.set_integrator("symplectic_euler")
+        sim.step(20)
+        if not keep:
+            sim._kept.clear()   # a fresh Verlet, bound and compiled anew
+        sim.set_integrator("verlet")
+        assert (sim.integrator is verlet) == keep
+        sim.step(20)
+        assert (sim._compiled is compiled) == keep
+        runs.append((sim.positions(), sim.velocities()))
+    # a kept Verlet starts from the state as a new one does (no history from before the switch)
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+
+
 @pytest.mark.parametrize("fused", [True, False])
 def test_a_dragged_particle_follows_the_hand_on_both_paths(fused):
     sim = sandbox.Simulation(small_cloth(), precision="f64", fused=fused)
