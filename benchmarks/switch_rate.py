@@ -5,9 +5,10 @@ Taichi's Python frontend plus loading the cached binary. Taichi writes its offli
 process ends, so each measurement is a process of its own: a first one fills the cache, then
 ``--rounds`` pairs alternate a process as shipped and one where Taichi formats every source
 position anew (no :func:`sandbox.kernels.memoise_source_positions`), the baseline of the same
-run. Each process switches to every integrator in turn (alternating with symplectic Euler) and
-times the switch plus one frame; the medians over processes are printed, with the build of the
-simulation and its first frame.
+run. Each process switches to every integrator in turn (alternating with symplectic Euler, the
+scene's own) and times the switch plus one frame; the medians over processes are printed, with
+the build of the simulation and its first frame, and the slowest switch back to symplectic Euler
+(the simulation kept it with its compiled step, so that switch compiles nothing).
 
     python benchmarks/switch_rate.py [--scene scenes/cape.yaml] [--rounds 3] [--arch cpu]
 
@@ -40,13 +41,18 @@ def measure(scene: str, arch: str, memoise: bool) -> dict:
     frame = max(1, round(1 / (60 * sim.dt)))
     sim.step(frame)
     first = time.perf_counter() - t
-    times = {"first": first}
+    times, backs = {"first": first}, []
     for name in sandbox.integrators():
         for target in (name, "symplectic_euler"):
             t = time.perf_counter()
             sim.set_integrator(target)
             sim.step(frame)
-            times[target] = time.perf_counter() - t
+            seconds = time.perf_counter() - t
+            if target == "symplectic_euler":
+                backs.append(seconds)
+            else:
+                times[target] = seconds
+    times["back"] = max(backs)
     return times
 
 
@@ -76,7 +82,7 @@ def main() -> None:
     print(f"{'integrator':18} {'memoised':>9} {'plain':>9} {'ratio':>6}")
     for name in results["memoised"]:
         a, b = results["memoised"][name], results["plain"][name]
-        label = "build + frame" if name == "first" else name
+        label = {"first": "build + frame", "back": "switch back (max)"}.get(name, name)
         print(f"{label:18} {a:9.2f} {b:9.2f} {b / a:6.2f}")
 
 
