@@ -81,6 +81,7 @@ class Simulation:
         # switching back neither binds nor compiles again
         self._kept: dict = {}
         self._integrator_key = None
+        self._fused_key = None
         with runtime.batch():  # every field of the simulation in one SNode tree
             self.system = ParticleSystem(build_arrays(self.scene), self.scene.gravity, self.scene.drag)
             #: the scene's :class:`~sandbox.obstacles.Obstacle` objects (``pose_at(t)`` gives each pose)
@@ -228,7 +229,12 @@ class Simulation:
         if self.diverged is not None:
             raise Diverged(self.diverged.time, self.diverged.integrator, self.diverged.dt,
                            f"{self.diverged.reason}; reset() before stepping again")
-        if self.runs_fused:
+        # (runs_fused reads attributes of Taichi data-oriented objects, ~1 us each: asked again only
+        # when what decides it changes. The objects themselves, not their ids, which can be reused)
+        key = (self.fused, self.integrator, *self.system.force_terms)
+        if key != self._fused_key:
+            self._fused_key, self._runs_fused = key, self.runs_fused
+        if self._runs_fused:
             self._step_fused(n, drag)
         else:
             for k in range(n):
@@ -238,16 +244,18 @@ class Simulation:
                     self.check_divergence()
 
     def _step_fused(self, n: int, drag) -> None:
-        key = (id(self.integrator), tuple(id(term) for term in self.system.force_terms))
+        key = self._fused_key[1:]   # (the integrator and the force terms, as step() found them)
         if self._compiled is None or self._compiled_key != key:
             self._compiled, self._compiled_key = CompiledStep(self), key
         system, dt, done = self.system, float(self.dt), 0
         while done < n:
             # chunks end on the divergence checks, as they do step by step
             chunk = min(n - done, self.check_interval - self.steps % self.check_interval)
-            self._compiled.run(chunk, system.time, dt, drag, done, n)
-            for _ in range(chunk):
-                system.time += dt
+            t = system.time
+            self._compiled.run(chunk, t, dt, drag, done, n)
+            for _ in range(chunk):   # (step by step: the same rounding as the Python path's clock)
+                t += dt
+            system.time = t
             self.steps += chunk
             done += chunk
             if self.steps % self.check_interval == 0:

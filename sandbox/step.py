@@ -83,6 +83,16 @@ class CompiledStep:
     def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, iterations: ti.i32,
                tolerance: float):
         # (few arguments: each adds microseconds to the launch; the hand's path is in fields, HandPath)
+        self._substeps(poses, steps, t0, dt, iterations, tolerance)
+
+    @ti.kernel
+    def _frame_still(self, steps: ti.i32, t0: float, dt: float, iterations: ti.i32, tolerance: float):
+        # nothing on a path (no moving pins or obstacles): no poses, whose ndarray argument alone costs
+        # ~30 us a launch from Python (2-core VM)
+        self._substeps(None, steps, t0, dt, iterations, tolerance)
+
+    @ti.func
+    def _substeps(self, poses: ti.template(), steps, t0, dt, iterations, tolerance):
         ti.loop_config(serialize=True)
         for k in range(steps):
             self._integrate(poses, k, t0 + k * dt, dt)
@@ -134,14 +144,18 @@ class CompiledStep:
             drag: ``(particle, start, goal)``: the particle is placed at
                 ``start + (goal - start) (k0 + k + 1) / n_drag`` after step ``k``.
         """
-        poses = self.kinematics.table(t0, dt, steps)
         self.hand.set(drag, k0, n_drag)
         solver = self.solver
         if self.frame_mode:
-            self._frame(poses, steps, t0, dt, solver.iterations if solver else 0, solver.tolerance if solver else 0.0)
+            iterations, tolerance = (solver.iterations, solver.tolerance) if solver else (0, 0.0)
+            if len(self.kinematics):
+                self._frame(self.kinematics.table(t0, dt, steps), steps, t0, dt, iterations, tolerance)
+            else:
+                self._frame_still(steps, t0, dt, iterations, tolerance)
             if solver:
                 solver._iterations_used = None  # counted in the kernel; read when asked
             return
+        poses = self.kinematics.table(t0, dt, steps)
         for k in range(steps):
             self._step(poses, k, t0 + k * dt, dt)
             if solver and solver.particle_local:
