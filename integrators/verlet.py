@@ -3,6 +3,7 @@
 import taichi as ti
 
 from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
+from sandbox.integrator import STAGE_LOOP_PARTICLES
 
 __all__ = ["Verlet", "VelocityVerlet"]
 
@@ -82,6 +83,30 @@ class VelocityVerlet(Integrator):
         s = self.system
         return [Evaluate(s.x, s.v, s.a), Update(self._drift), Evaluate(s.x, self.v_pred, self.a_new, 1.0),
                 Update(self._kick)]
+
+    def _looped(self) -> bool:
+        # as ExplicitRK's stage loop: frame mode, a small system
+        return self.system.serial_forces and self.system.n <= STAGE_LOOP_PARTICLES
+
+    @ti.func
+    def advance(self, dt, t):
+        # in frame mode both evaluations run through one copy of the force code, at (x, v_pred),
+        # which is v at the first (what the plan does, operation for operation; see ExplicitRK)
+        if ti.static(self._looped()):
+            s = self.system
+            for p in range(s.n):
+                self.v_pred[p] = s.v[p]
+            for r in range(2):
+                s.accelerations(s.x, self.v_pred, self.a_new, t + r * dt)
+                if r == 0:
+                    for p in range(s.n):
+                        s.a[p] = self.a_new[p]
+                        self._drift(p, dt)
+                else:
+                    for p in range(s.n):
+                        self._kick(p, dt)
+        else:
+            self._advance_plan(dt, t)
 
     @ti.func
     def _drift(self, p, dt):

@@ -155,10 +155,11 @@ class Rule38(sandbox.ExplicitRK):
                                         b=["1/8", "3/8", "3/8", "1/8"], c=[0, "1/3", "2/3", 1])
 
 
-@pytest.mark.parametrize("method", ["midpoint", Rule38])
-def test_the_stage_loop_of_explicit_rk_gives_the_plan_stage_by_stage(method):
-    # frame mode runs the stages in a runtime loop around one force evaluation; the Python path
-    # runs the plan (the stages unrolled), and both compute the same operations in the same order
+@pytest.mark.parametrize("method", ["midpoint", Rule38, "velocity_verlet"])
+def test_the_stage_loop_gives_the_plan_stage_by_stage(method):
+    # frame mode runs the stages in a runtime loop around one force evaluation (ExplicitRK and
+    # velocity Verlet); the Python path runs the plan (the stages unrolled), and both compute the
+    # same operations in the same order
     # (gusty wind: a force that depends on the stage's time)
     scene = dict(small_cloth(), wind={"direction": [1.0, 0.0, 0.4], "speed": 3.0, "coupling": 0.8, "gust": 0.6,
                                       "gust_frequency": 5.0})
