@@ -110,21 +110,43 @@ class NewtonCG(Integrator):
 
     @ti.func
     def _solve(self, dt, t):
-        self._begin(dt, t)
-        # (a while loop is serial; in frame mode everything around it is too)
-        while self._used[None] < self._limits[1] and self._cg[_RZ] > self._limits[0] * self._cg[_RZ0]:
-            self._iterate(dt, t)
+        # _begin, then _iterate while not converged, with the one force differential of both in
+        # one place (a while loop is serial; in frame mode everything around it is too), so the
+        # kernel holds one copy of its code: the same operations as the two, in their order
+        s = self.system
+        self._begin_trial(dt)
+        first = True
+        while True:
+            s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+            if first:
+                self._begin_rest(dt)
+                first = False
+            else:
+                self._iterate_rest()
+            if self._used[None] >= self._limits[1] or self._cg[_RZ] <= self._limits[0] * self._cg[_RZ0]:
+                break
+            self._iterate_trial()
 
     @ti.func
     def _begin(self, dt, t):
         # b = M u + h_f (f + K w) with f = m a from the Evaluate stage; dv = 0, r = b, p = M^-1 r
+        s = self.system
+        self._begin_trial(dt)
+        s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+        self._begin_rest(dt)
+
+    @ti.func
+    def _begin_trial(self, dt):
         s = self.system
         self._coefficients(dt)
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
             self.dx_trial[i] = self._offsets(i, dt)[1]
             self.dv_trial[i] = ti.Vector.zero(s.dtype, 3)
-        s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+
+    @ti.func
+    def _begin_rest(self, dt):
+        s = self.system
         self._cg[_RZ] = 0.0
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
@@ -142,12 +164,22 @@ class NewtonCG(Integrator):
     def _iterate(self, dt, t):
         # one preconditioned CG iteration on A = M - g D - g^2 K, A p = M p - df(g^2 p, g p)
         s = self.system
+        self._iterate_trial()
+        s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+        self._iterate_rest()
+
+    @ti.func
+    def _iterate_trial(self):
+        s = self.system
         g = self._coef[_G]
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
             self.dx_trial[i] = g * g * self.p[i]
             self.dv_trial[i] = g * self.p[i]
-        s.force_differential(s.x, s.v, self.dx_trial, self.dv_trial, self.df, t, True)
+
+    @ti.func
+    def _iterate_rest(self):
+        s = self.system
         self._cg[_PQ] = 0.0
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
