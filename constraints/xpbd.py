@@ -42,6 +42,7 @@ from pydantic import Field, Strict, field_validator, model_validator
 
 from sandbox import register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
+from sandbox.kernels import norm3
 
 from .distance import TEAR_AT_DOC, Distance, PairSelection
 
@@ -201,7 +202,7 @@ class XPBD(Distance):
             x = ti.static(self.system.x)
             for k in range(self.count):
                 i, j = self.ends[k][0], self.ends[k][1]
-                c = (x[j] - x[i]).norm() - self.rest_length[k]
+                c = norm3(x[j] - x[i]) - self.rest_length[k]
                 if self._intact(k):
                     ti.atomic_max(worst, ti.abs(c + self.compliance[k] * self.inv_dt2[None] * self.lam[k]))
         return worst

@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict
 
 from sandbox import runtime
 from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
+from sandbox.kernels import dot3, norm_sqr3
 
 __all__ = ["BackwardEuler", "BDF2"]
 
@@ -156,7 +157,7 @@ class NewtonCG(Integrator):
             self.r[i] = r
             self.dv[i] = ti.Vector.zero(s.dtype, 3)
             self.p[i] = s.inv_mass[i] * r
-            self._cg[_RZ] += s.inv_mass[i] * r.norm_sqr()
+            self._cg[_RZ] += s.inv_mass[i] * norm_sqr3(r)
         self._cg[_RZ0] = self._cg[_RZ]
         self._used[None] = 0
 
@@ -185,7 +186,7 @@ class NewtonCG(Integrator):
         for i in range(s.n):
             q = s.mass[i] * self.p[i] - self.df[i]
             self.q[i] = q
-            self._cg[_PQ] += self.p[i].dot(q)
+            self._cg[_PQ] += dot3(self.p[i], q)
         alpha = 0.0
         if self._cg[_PQ] > 0:
             alpha = self._cg[_RZ] / self._cg[_PQ]
@@ -194,7 +195,7 @@ class NewtonCG(Integrator):
         for i in range(s.n):
             self.dv[i] += alpha * self.p[i]
             self.r[i] -= alpha * self.q[i]
-            self._cg[_RZ_NEW] += s.inv_mass[i] * self.r[i].norm_sqr()
+            self._cg[_RZ_NEW] += s.inv_mass[i] * norm_sqr3(self.r[i])
         beta = 0.0
         if self._cg[_RZ] > 0:
             beta = self._cg[_RZ_NEW] / self._cg[_RZ]
