@@ -118,6 +118,9 @@ class Simulation:
             try:
                 cls = self._registry.get(spec)
                 key = (cls, repr(sorted(params.items())))
+                if key == self._integrator_key:   # the one running: it forgets its history, nothing else
+                    self.integrator.reset()
+                    return
                 kept = self._kept.pop(key, None)
                 instance = kept[0] if kept else cls(**params)
             except PluginError as exc:

@@ -184,6 +184,8 @@ def test_switching_back_to_an_integrator_reuses_its_compiled_step_and_forgets_it
         perturbed(sim.system)
         sim.step(20)
         verlet, compiled = sim.integrator, sim._compiled
+        sim.set_integrator("verlet")   # the one running: kept as it is
+        assert sim.integrator is verlet and sim._compiled is compiled
         sim.set_integrator("symplectic_euler")
         sim.step(20)
         if not keep:
