@@ -305,8 +305,9 @@ class ExplicitRK(Integrator):
     plan does, operation for operation: its stages run in a runtime loop around one force
     evaluation on shared trial fields, so the kernel holds the force code once instead of once
     per stage. On the cape, RK4's frame kernel has 16,600 LLVM instructions instead of 29,500: a
-    cold compile takes 6 s instead of 18-22 s, and switching to it with a warm cache 1.8 s
-    instead of 2.8-3.2 s (2-core VM). The price is the copies into and out of the shared fields,
+    cold compile took 6 s instead of 18-22 s, and switching to it with a warm cache 1.8 s
+    instead of 2.8-3.2 s (2-core VM, this change alone; the README's Performance section has the
+    figures since). The price is the copies into and out of the shared fields,
     5-8 % of an RK4 step of a bare 32x32 cloth and 10-15 % at 64x64; larger systems (and step
     mode, whose parallel loops a runtime loop cannot hold) unroll the plan's stages.
     """
