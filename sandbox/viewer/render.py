@@ -134,7 +134,8 @@ class SceneRenderer:
         self.triangle_indices = (np.concatenate(triangles).reshape(-1).astype(np.int32) if self.n_triangles
                                  else np.zeros(3, np.int32))
         self.triangles = ti.field(ti.i32, len(self.triangle_indices))
-        self.triangles.from_numpy(self.triangle_indices)
+        self._uploads = []   # (field, values) for the one upload at the end (see _upload)
+        self._queue(self.triangles, self.triangle_indices)
         # tearing: the spring along each triangle edge (corner k to the next); a triangle with a
         # broken edge is collapsed to a point, so the mesh splits where the cloth tore
         self.tearing = bool(getattr(system, "tearing", False)) and self.n_triangles > 0
@@ -142,7 +143,7 @@ class SceneRenderer:
         if self.tearing:
             corners = self.triangle_indices.reshape(-1, 3)
             edges = np.stack([corners, np.roll(corners, -1, axis=1)], axis=-1).reshape(-1, 2)
-            self.edge_springs.from_numpy(system.spring_index(edges))
+            self._queue(self.edge_springs, system.spring_index(edges))
         self.n_springs = system.n_springs
         self.spring_indices = (system.arrays.springs.reshape(-1).astype(np.int32) if self.n_springs
                                else np.zeros(2, np.int32))
@@ -154,6 +155,7 @@ class SceneRenderer:
         self.radius = spacing * 0.22 if spacing > 0 else size * 0.01
         self.n_pinned = 0
         self._build_mesh(size)
+        self._upload_all()
         #: the scene's trail: key, the recent path of chosen particles (sandbox/viewer/trail.py)
         self.trail = trail_of(simulation)
 
@@ -181,14 +183,14 @@ class SceneRenderer:
         self.mesh_checker = ti.Vector.field(3, ti.f32, c)
         self.mesh_plain = ti.Vector.field(3, ti.f32, c)
         if self.n_obstacle_corners:
-            self.obstacle_body.from_numpy(np.concatenate(points).astype(np.float32))
-            self.obstacle_body_normal.from_numpy(np.concatenate(normals).astype(np.float32))
-            self.obstacle_of.from_numpy(np.concatenate(owner))
+            self._queue(self.obstacle_body, np.concatenate(points))
+            self._queue(self.obstacle_body_normal, np.concatenate(normals))
+            self._queue(self.obstacle_of, np.concatenate(owner))
         checker, plain = self._cloth_colours()
         if self.n_corners:
-            self.mesh_checker.from_numpy(np.concatenate(colours + checker).astype(np.float32))
-            self.mesh_plain.from_numpy(np.concatenate(colours + plain).astype(np.float32))
-        self.colour.from_numpy(np.tile(np.float32(PARTICLE_COLOUR), (self.simulation.system.n, 1)))
+            self._queue(self.mesh_checker, np.concatenate(colours + checker))
+            self._queue(self.mesh_plain, np.concatenate(colours + plain))
+        self._queue(self.colour, np.tile(np.float32(PARTICLE_COLOUR), (self.simulation.system.n, 1)))
         #: rows of ``[R (row-major), centre]`` per obstacle [m], the kernel's pose input
         self.poses = np.zeros((max(len(self.obstacles), 1), 12), np.float32)
         self._moving = [k for k, o in enumerate(self.obstacles) if o.moving]
@@ -213,7 +215,36 @@ class SceneRenderer:
         self.n_grid = len(segments)
         self.grid = ti.Vector.field(3, ti.f32, max(self.n_grid, 2))
         if self.n_grid:
-            self.grid.from_numpy(np.array(segments, np.float32))
+            self._queue(self.grid, np.array(segments))
+
+    def _queue(self, field, values) -> None:
+        values = np.asarray(values)
+        assert len(values) == field.shape[0], (len(values), field.shape)
+        self._uploads.append((field, values))
+
+    def _upload_all(self) -> None:
+        """Fill the queued fields in one launch of :meth:`_upload`."""
+        vectors = [(f, v) for f, v in self._uploads if v.ndim == 2]
+        scalars = [(f, v) for f, v in self._uploads if v.ndim == 1]
+        self._vector_fields, self._scalar_fields = [f for f, _ in vectors], [f for f, _ in scalars]
+        self._vector_starts = np.cumsum([0] + [len(v) for _, v in vectors]).tolist()
+        self._scalar_starts = np.cumsum([0] + [len(v) for _, v in scalars]).tolist()
+        self._upload(np.concatenate([v for _, v in vectors]).astype(np.float32),
+                     np.concatenate([v for _, v in scalars]).astype(np.int32))
+        del self._uploads
+
+    @ti.kernel
+    def _upload(self, vectors: ti.types.ndarray(), scalars: ti.types.ndarray()):
+        # every static field of the renderer in one launch: a field's own from_numpy compiles a
+        # kernel for each field (about 40 ms each with a warm cache; nine of them for the cape) and
+        # puts each field allocated after it into a SNode tree of its own
+        for k in ti.static(range(len(self._vector_fields))):
+            for i in range(self._vector_fields[k].shape[0]):
+                for c in ti.static(range(3)):
+                    self._vector_fields[k][i][c] = vectors[self._vector_starts[k] + i, c]
+        for k in ti.static(range(len(self._scalar_fields))):
+            for i in range(self._scalar_fields[k].shape[0]):
+                self._scalar_fields[k][i] = scalars[self._scalar_starts[k] + i]
 
     def _cloth_colours(self):
         checker, plain = [], []
