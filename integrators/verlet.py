@@ -3,7 +3,7 @@
 import taichi as ti
 
 from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
-from sandbox.integrator import STAGE_LOOP_PARTICLES
+from sandbox.integrator import stage_loop_fits
 
 __all__ = ["Verlet", "VelocityVerlet"]
 
@@ -85,8 +85,7 @@ class VelocityVerlet(Integrator):
                 Update(self._kick)]
 
     def _looped(self) -> bool:
-        # as ExplicitRK's stage loop: frame mode, a small system
-        return self.system.serial_forces and self.system.n <= STAGE_LOOP_PARTICLES
+        return stage_loop_fits(self.system)
 
     @ti.func
     def advance(self, dt, t):

@@ -10,11 +10,18 @@ import taichi as ti
 from . import runtime
 
 __all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Differential", "Update", "Once", "StepHistory",
-           "STAGE_LOOP_PARTICLES"]
+           "STAGE_LOOP_PARTICLES", "stage_loop_fits"]
 
 #: in frame mode, systems of up to this many particles run an explicit Runge-Kutta method's stages
 #: in a runtime loop (see :class:`ExplicitRK`)
 STAGE_LOOP_PARTICLES = 2048
+
+
+def stage_loop_fits(system) -> bool:
+    """Whether a method may run its force evaluations in a runtime loop (one copy of the force code in
+    the kernel): frame mode (everything serial, so a runtime loop may hold the force loops) and a
+    system of up to :data:`STAGE_LOOP_PARTICLES` particles."""
+    return system.serial_forces and system.n <= STAGE_LOOP_PARTICLES
 
 
 @dataclass(frozen=True)
@@ -368,8 +375,7 @@ class ExplicitRK(Integrator):
     # -- frame mode: the stages in a runtime loop ---------------------------------------------
 
     def _loop_fits(self, system) -> bool:
-        # frame mode (everything serial, so a runtime loop may hold the force loops), a small system
-        return system.serial_forces and system.n <= STAGE_LOOP_PARTICLES and self.tableau.stages > 1
+        return stage_loop_fits(system) and self.tableau.stages > 1
 
     def _looped(self) -> bool:
         # (decided when the step compiles: tearing can be switched on after bind. Springs break only
