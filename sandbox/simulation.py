@@ -17,11 +17,13 @@ from .obstacles import obstacles_from_scene
 from .plugins import PluginError
 from .registry import CONSTRAINTS, INTEGRATORS
 from .scene import Scene, SceneError, SceneIssue, load_scene
-from .step import CompiledStep, HandPath
+from .step import CompiledStep, FrameControl, HandPath
 from .system import ParticleSystem, is_fused_term
 from .wind import Wind
 
 __all__ = ["Simulation", "Diverged"]
+
+_I32_MAX = 2 ** 31 - 1   # (a compiled frame counts its steps to the next check in an i32)
 
 
 class Diverged(RuntimeError):
@@ -91,6 +93,7 @@ class Simulation:
             self.system.kinematics = Kinematics(paths, self.system.dtype)
             self._pins = PinDriver(self.system, groups, self.system.kinematics)
             self._hand = HandPath(self.system.dtype)   # a dragged particle's path, for the compiled step
+            self._frame_control = FrameControl(self.system.dtype)
             self.solver = self._build_solver()
             #: the scene's wind, a ForceTerm (disabled when the scene has none; the viewer can switch it on)
             self.wind = Wind(self.scene.wind)
@@ -250,18 +253,23 @@ class Simulation:
         key = self._fused_key[1:]   # (the integrator and the force terms, as step() found them)
         if self._compiled is None or self._compiled_key != key:
             self._compiled, self._compiled_key = CompiledStep(self), key
-        system, dt, done = self.system, float(self.dt), 0
+        compiled, system, dt, done = self._compiled, self.system, float(self.dt), 0
         while done < n:
-            # chunks end on the divergence checks, as they do step by step
-            chunk = min(n - done, self.check_interval - self.steps % self.check_interval)
+            interval = min(self.check_interval, _I32_MAX)
+            due = interval - self.steps % interval   # the steps to the next divergence check
             t = system.time
-            self._compiled.run(chunk, t, dt, drag, done, n)
-            for _ in range(chunk):   # (step by step: the same rounding as the Python path's clock)
+            if compiled.frame_mode:   # the checks run in the kernel, which stops after one that fails
+                ran, alarm = compiled.run(min(n - done, _I32_MAX), t, dt, drag, done, n,
+                                          (due, interval, self.energy_growth_limit * self._energy_scale))
+            else:   # chunks end on the checks, as they do step by step
+                ran, _ = compiled.run(min(n - done, due), t, dt, drag, done, n)
+                alarm = ran == due
+            for _ in range(ran):   # (step by step: the same rounding as the Python path's clock)
                 t += dt
             system.time = t
-            self.steps += chunk
-            done += chunk
-            if self.steps % self.check_interval == 0:
+            self.steps += ran
+            done += ran
+            if alarm:   # (in frame mode the host's own measurement says why, or finds it within the limit)
                 self.check_divergence()
 
     def _step_python(self, drag, k: int, n: int) -> None:

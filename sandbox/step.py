@@ -33,7 +33,7 @@ import taichi as ti
 
 from .kernels import copy
 
-__all__ = ["CompiledStep", "HandPath", "UNROLLED_PASSES"]
+__all__ = ["CompiledStep", "FrameControl", "HandPath", "UNROLLED_PASSES"]
 
 #: in step mode, up to this many relaxation passes (without a tolerance) run in the step's second launch
 UNROLLED_PASSES = 16
@@ -55,6 +55,7 @@ class CompiledStep:
         self.pins = simulation._pins
         self.kinematics = simulation.system.kinematics
         self.hand = simulation._hand
+        self.control = simulation._frame_control
         #: the substep loop inside the kernel (serial), or one launch per step (parallel)
         self.frame_mode = self.system.serial_forces
         self.has_constraints = bool(self.solver)
@@ -80,25 +81,39 @@ class CompiledStep:
     # -- frame mode ---------------------------------------------------------------------
 
     @ti.kernel
-    def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, iterations: ti.i32,
-               tolerance: float):
-        # (few arguments: each adds microseconds to the launch; the hand's path is in fields, HandPath)
-        self._substeps(poses, steps, t0, dt, iterations, tolerance)
+    def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, check: ti.i32):
+        # (few arguments: each adds microseconds to the launch; the hand's path and the settings that
+        # seldom change are in fields, HandPath and FrameControl; no return value, ~8 us more)
+        self._substeps(poses, steps, t0, dt, check)
 
     @ti.kernel
-    def _frame_still(self, steps: ti.i32, t0: float, dt: float, iterations: ti.i32, tolerance: float):
+    def _frame_still(self, steps: ti.i32, t0: float, dt: float, check: ti.i32):
         # nothing on a path (no moving pins or obstacles): no poses, whose ndarray argument alone costs
         # ~30 us a launch from Python (2-core VM)
-        self._substeps(None, steps, t0, dt, iterations, tolerance)
+        self._substeps(None, steps, t0, dt, check)
 
     @ti.func
-    def _substeps(self, poses: ti.template(), steps, t0, dt, iterations, tolerance):
+    def _substeps(self, poses: ti.template(), steps, t0, dt, check):
+        # the divergence checks too: after step `check` (from 1) and every `every` steps from there, the
+        # state's health; the loop stops after a check that finds a value not finite or the energy
+        # past the limit. It leaves 2 x the steps done, + 1 if it stopped so, in the control's outcome.
+        control = self.control
+        iterations, every = control.counts[0], control.counts[1]
+        tolerance, limit = control.values[0], control.values[1]
+        done, due = 2 * steps, check
         ti.loop_config(serialize=True)
         for k in range(steps):
             self._integrate(poses, k, t0 + k * dt, dt)
             if ti.static(self.has_constraints):   # (with the integrator's position step, see Integrator)
                 self.solver.project_all(self.integrator.position_step(dt), iterations, tolerance)
             self._place_hand(k, dt)
+            if k + 1 == due:
+                due += every
+                bad, kinetic, _, spring = self.system.measures(self.system.n_springs)
+                if bad > 0 or kinetic + spring > limit:
+                    done = 2 * (k + 1) + 1
+                    break
+        control.counts[2] = done
 
     # -- step mode ----------------------------------------------------------------------
 
@@ -137,24 +152,38 @@ class CompiledStep:
 
     # -- driving ------------------------------------------------------------------------
 
-    def run(self, steps: int, t0: float, dt: float, drag=None, k0: int = 0, n_drag: int = 1) -> None:
+    def run(self, steps: int, t0: float, dt: float, drag=None, k0: int = 0, n_drag: int = 1,
+            check: tuple = (1 << 30, 1 << 30, float("inf"))) -> tuple[int, bool]:
         """Advance ``steps`` steps of ``dt`` from time ``t0`` (the caller keeps the clock).
 
         Args:
             drag: ``(particle, start, goal)``: the particle is placed at
                 ``start + (goal - start) (k0 + k + 1) / n_drag`` after step ``k``.
+            check: ``(first, every, limit)``: in frame mode the kernel measures the state after step
+                ``first`` (counting from 1) and every ``every`` steps from there, and stops after a
+                measurement that finds a value not finite or kinetic + spring energy over ``limit`` [J].
+
+        Returns:
+            ``(steps done, whether a measurement stopped them)``; step mode measures nothing.
         """
         self.hand.set(drag, k0, n_drag)
         solver = self.solver
         if self.frame_mode:
-            iterations, tolerance = (solver.iterations, solver.tolerance) if solver else (0, 0.0)
-            if len(self.kinematics):
-                self._frame(self.kinematics.table(t0, dt, steps), steps, t0, dt, iterations, tolerance)
+            first, every, limit = check
+            if solver:
+                self.control.set(solver.iterations, every, solver.tolerance, limit)
             else:
-                self._frame_still(steps, t0, dt, iterations, tolerance)
+                self.control.set(0, every, 0.0, limit)
+            if len(self.kinematics):
+                self._frame(self.kinematics.table(t0, dt, steps), steps, t0, dt, first)
+            else:
+                self._frame_still(steps, t0, dt, first)
             if solver:
                 solver._iterations_used = None  # counted in the kernel; read when asked
-            return
+            if first > steps:
+                return steps, False   # no check fell due (the outcome is read only when one did: ~13 us)
+            done = self.control.counts[2]
+            return done >> 1, bool(done & 1)
         poses = self.kinematics.table(t0, dt, steps)
         for k in range(steps):
             self._step(poses, k, t0 + k * dt, dt)
@@ -173,6 +202,7 @@ class CompiledStep:
                         break
                 solver._iterations_used = used
                 self._finish(dt, k)
+        return steps, False
 
 
 @ti.data_oriented
@@ -222,3 +252,31 @@ class HandPath:
             start, goal = self.points[0], self.points[1]
             x[p] = start + (goal - start) * ((self.index[1] + k + 1) / n)
             v[p] = (goal - start) * (1.0 / (n * dt))
+
+
+@ti.data_oriented
+class FrameControl:
+    """What a compiled frame reads that seldom changes, in fields (each kernel argument adds
+    microseconds to a launch): the relaxation's passes and tolerance, the steps between divergence
+    checks and the energy limit [J], written only when one of them changes; and the frame's outcome
+    (``counts[2]``: 2 x the steps done, + 1 if a divergence check stopped them).
+
+    Args:
+        dtype: the simulation's float type. Allocate inside the simulation's ``runtime.batch()``.
+    """
+
+    def __init__(self, dtype):
+        self.counts = ti.field(ti.i32, 3)   # relaxation passes, steps between checks; the outcome
+        self.values = ti.field(dtype, 2)    # tolerance [m], energy limit [J]
+        self._written = None
+
+    def set(self, iterations: int, every: int, tolerance: float, limit: float) -> None:
+        settings = (int(iterations), int(every), float(tolerance), float(limit))
+        if settings != self._written:
+            self._write(*settings)
+            self._written = settings
+
+    @ti.kernel
+    def _write(self, iterations: ti.i32, every: ti.i32, tolerance: float, limit: float):
+        self.counts[0], self.counts[1] = iterations, every
+        self.values[0], self.values[1] = tolerance, limit

@@ -236,6 +236,26 @@ def test_step_checks_its_argument_and_a_diverged_simulation_refuses_to_step():
     assert sim.system.state_is_finite()
 
 
+@pytest.mark.parametrize("interval, call", [(32, 5000), (7, 5)])
+def test_the_compiled_frame_checks_divergence_on_the_steps_the_python_path_does(interval, call):
+    # the frame kernel measures the state every check_interval steps (counted across calls) and stops
+    # after the check that finds it diverged: the same step, time and state as the host's checks
+    from sandbox.testing import oscillator_scene
+    seen = []
+    for fused in (True, False):
+        sim = sandbox.Simulation(oscillator_scene(ks=400.0, dt=0.05), integrator="explicit_euler",
+                                 precision="f64", fused=fused)
+        sim.check_interval = interval
+        with pytest.raises(sandbox.Diverged) as info:
+            for _ in range(5000 // call):
+                sim.step(call)
+        seen.append((sim.steps, info.value.time, sim.positions()))
+    (steps, time, x), (python_steps, python_time, python_x) = seen
+    assert steps == python_steps and steps % interval == 0 and 0 < steps < 5000
+    assert time == python_time
+    np.testing.assert_allclose(x, python_x, rtol=1e-12)
+
+
 def test_obstacles_alone_project_particle_by_particle_as_the_pass_by_pass_path_does():
     # a cloth dropped onto a sphere and the ground with friction: particle-local constraints only
     cloth = small_cloth(nx=8, ny=8)
