@@ -103,16 +103,15 @@ class CompiledStep:
         done, due = 2 * steps, check
         ti.loop_config(serialize=True)
         for k in range(steps):
-            self._integrate(poses, k, t0 + k * dt, dt)
-            if ti.static(self.has_constraints):   # (with the integrator's position step, see Integrator)
-                self.solver.project_all(self.integrator.position_step(dt), iterations, tolerance)
-            self._place_hand(k, dt)
-            if k + 1 == due:
-                due += every
-                bad, kinetic, _, spring = self.system.measures(self.system.n_springs)
-                if bad > 0 or kinetic + spring > limit:
-                    done = 2 * (k + 1) + 1
-                    break
+            if done == 2 * steps:   # (not stopped; a flag rather than a break: it came out quicker to compile)
+                self._integrate(poses, k, t0 + k * dt, dt)
+                if ti.static(self.has_constraints):   # (with the integrator's position step, see Integrator)
+                    self.solver.project_all(self.integrator.position_step(dt), iterations, tolerance)
+                self._place_hand(k, dt)
+                if k + 1 == due:
+                    due += every
+                    if self.system.may_have_diverged(limit):
+                        done = 2 * (k + 1) + 1
         control.counts[2] = done
 
     # -- step mode ----------------------------------------------------------------------

@@ -412,6 +412,38 @@ class ParticleSystem(SpringForces):
             spring += energy
         return bad, kinetic, potential, spring
 
+    @ti.func
+    def may_have_diverged(self, limit):
+        """1 if a value of ``x`` or ``v`` may not be finite or kinetic + spring energy exceeds ``limit``
+        [J], else 0: a compiled frame's divergence check, whose alarm the host's :meth:`health` then
+        decides (it never misses what :meth:`health` finds; a sum that overflows may alarm falsely).
+
+        Serial loops that can stop early, which LLVM does not vectorise: ~370 LLVM instructions in
+        the cape's frame kernel, against ~1,700 for :meth:`measures`' vectorised reductions (a
+        kernel that every integrator switch compiles again).
+        """
+        kinetic, spring = ti.cast(0.0, self.dtype), ti.cast(0.0, self.dtype)
+        values = ti.cast(0.0, self.dtype)   # every component of x and v: not finite if one is
+        for p in range(self.n):
+            xp, vp = self.x[p], self.v[p]
+            values += xp[0] + xp[1] + xp[2] + vp[0] + vp[1] + vp[2]
+            kinetic += 0.5 * self.mass[p] * norm_sqr3(vp)
+            if kinetic > limit:
+                break
+        if kinetic <= limit:
+            for s in range(self.n_springs):
+                record = self.springs[s]
+                stretch = norm3(self.x[record.j] - self.x[record.i]) - record.rest_length
+                energy = 0.5 * record.ks * record.k_scale * stretch * stretch
+                if ti.static(self.tearing):
+                    energy *= self.spring_alive[s]
+                spring += energy
+                if kinetic + spring > limit:
+                    break
+        total = kinetic + spring
+        return ti.cast(ti.math.isnan(values) or ti.math.isinf(values) or ti.math.isnan(total)
+                       or ti.math.isinf(total) or total > limit, ti.i32)
+
     def _measure(self, count: int) -> np.ndarray:
         out = np.zeros(4, dtype=np.float64)
         self._measure_into(count, out)
