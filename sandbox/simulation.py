@@ -64,7 +64,8 @@ class Simulation:
 
     #: the ``fused`` of simulations that do not say (the test suite runs its physics both ways)
     default_fused = True
-    #: steps between divergence checks (a reduction kernel, no copy to numpy)
+    #: steps between divergence checks (a reduction kernel, no copy to numpy; in a compiled frame a
+    #: serial measurement inside the kernel, which stops the frame after one that finds trouble)
     check_interval = 32
     #: energy growth, relative to the scene's energy scale, that counts as divergence
     energy_growth_limit = 1e4

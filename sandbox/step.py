@@ -18,7 +18,9 @@ the plugin lists), the step recipe of :mod:`sandbox.constraint`:
 **Frame mode** (the CPU, systems up to
 :data:`~sandbox.system.SERIAL_FORCE_PARTICLES`): the loop over a frame's
 substeps is inside the kernel and everything runs serially, so a frame of ten
-substeps is one launch. **Step mode** (GPUs and large systems): the loops are
+substeps is one launch, divergence checks included (a measurement every
+``Simulation.check_interval`` steps, counted across calls; the kernel stops
+after one that finds trouble and the host's measurement says why). **Step mode** (GPUs and large systems): the loops are
 parallel, so a step is one launch, plus one per relaxation pass and one to
 finish when there are constraints: all passes in that launch (unrolled at
 compile time, up to :data:`UNROLLED_PASSES` without a tolerance), else one
