@@ -418,9 +418,9 @@ class ParticleSystem(SpringForces):
         [J], else 0: a compiled frame's divergence check, whose alarm the host's :meth:`health` then
         decides (it never misses what :meth:`health` finds; a sum that overflows may alarm falsely).
 
-        Serial loops that can stop early, which LLVM does not vectorise: ~370 LLVM instructions in
-        the cape's frame kernel, against ~1,700 for :meth:`measures`' vectorised reductions (a
-        kernel that every integrator switch compiles again).
+        Serial loops that stop early: about 1,250 LLVM instructions in the cape's frame kernel,
+        against 1,740 for :meth:`measures`' reductions (a kernel that every integrator switch
+        compiles again).
         """
         kinetic, spring = ti.cast(0.0, self.dtype), ti.cast(0.0, self.dtype)
         values = ti.cast(0.0, self.dtype)   # every component of x and v: not finite if one is
