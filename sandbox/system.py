@@ -16,7 +16,7 @@ import taichi as ti
 from . import runtime
 from .build import SystemArrays
 from .forces import GRID_OFFSETS, STRIP, ForceTerm, SpringForces, is_fused_term
-from .kernels import copy, dot3, norm3, norm_sqr3
+from .kernels import copy, norm3, norm_sqr3
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
 
@@ -386,31 +386,25 @@ class ParticleSystem(SpringForces):
 
     @ti.kernel
     def _measure_into(self, count: ti.i32, out: ti.types.ndarray()):
-        # into an ndarray (see sandbox.kernels, rule 1)
-        bad, kinetic, potential, spring = self.measures(count)
-        out[0], out[1], out[2], out[3] = ti.cast(bad, ti.f64), kinetic, potential, spring
-
-    @ti.func
-    def measures(self, count):
-        """``(non-finite values in x and v, kinetic, gravitational, spring energy [J])`` over the first
-        ``count`` springs: reductions, parallel at a kernel's top level, serial inside a frame's loop."""
+        # (non-finite values in x and v, kinetic, gravitational, spring energy) in one launch, into an
+        # ndarray (see sandbox.kernels, rule 1)
         gravity = ti.Vector([self._env[0], self._env[1], self._env[2]])
-        bad, kinetic, potential, spring = 0, ti.cast(0.0, self.dtype), ti.cast(0.0, self.dtype), ti.cast(0.0, self.dtype)
-        for p in range(self.n):
-            kinetic += 0.5 * self.mass[p] * norm_sqr3(self.v[p])
-            potential -= self.mass[p] * dot3(gravity, self.x[p])
+        bad, kinetic, potential, spring = 0, 0.0, 0.0, 0.0
+        for p in self.x:
+            kinetic += 0.5 * self.mass[p] * self.v[p].norm_sqr()
+            potential -= self.mass[p] * gravity.dot(self.x[p])
             for c in ti.static(range(3)):
                 for value in ti.static((self.x[p][c], self.v[p][c])):
                     if ti.math.isnan(value) or ti.math.isinf(value):
                         bad += 1
         for s in range(count):
             record = self.springs[s]
-            stretch = norm3(self.x[record.j] - self.x[record.i]) - record.rest_length
+            stretch = (self.x[record.j] - self.x[record.i]).norm() - record.rest_length
             energy = 0.5 * record.ks * record.k_scale * stretch * stretch
             if ti.static(self.tearing):
                 energy *= self.spring_alive[s]   # a broken spring stores nothing
             spring += energy
-        return bad, kinetic, potential, spring
+        out[0], out[1], out[2], out[3] = ti.cast(bad, ti.f64), kinetic, potential, spring
 
     @ti.func
     def may_have_diverged(self, limit):
@@ -419,7 +413,7 @@ class ParticleSystem(SpringForces):
         decides (it never misses what :meth:`health` finds; a sum that overflows may alarm falsely).
 
         Serial loops that stop early: about 1,250 LLVM instructions in the cape's frame kernel,
-        against 1,740 for :meth:`measures`' reductions (a kernel that every integrator switch
+        against 1,740 for the reductions of :meth:`health` (a kernel that every integrator switch
         compiles again).
         """
         kinetic, spring = ti.cast(0.0, self.dtype), ti.cast(0.0, self.dtype)
