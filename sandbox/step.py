@@ -20,8 +20,8 @@ the plugin lists), the step recipe of :mod:`sandbox.constraint`:
 substeps is inside the kernel and everything runs serially, so a frame of ten
 substeps is one launch, divergence checks included (a measurement every
 ``Simulation.check_interval`` steps, counted across calls; the kernel stops
-after one that finds trouble and the host's measurement says why). **Step mode** (GPUs and large systems): the loops are
-parallel, so a step is one launch, plus one per relaxation pass and one to
+after one that finds trouble and the host's measurement says why). **Step
+mode** (GPUs and large systems): the loops are parallel, so a step is one launch, plus one per relaxation pass and one to
 finish when there are constraints: all passes in that launch (unrolled at
 compile time, up to :data:`UNROLLED_PASSES` without a tolerance), else one
 launch per pass (a parallel loop cannot be nested in a runtime loop).
@@ -85,7 +85,7 @@ class CompiledStep:
     @ti.kernel
     def _frame(self, poses: ti.types.ndarray(), steps: ti.i32, t0: float, dt: float, check: ti.i32):
         # (few arguments: each adds microseconds to the launch; the hand's path and the settings that
-        # seldom change are in fields, HandPath and FrameControl; no return value, ~8 us more)
+        # seldom change are in fields, HandPath and FrameControl; no return value: one costs ~8 us)
         self._substeps(poses, steps, t0, dt, check)
 
     @ti.kernel
