@@ -41,7 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict, field_validator, mode
 
 from sandbox import Constraint, register_constraint, runtime
 from sandbox.build import FAMILY_NAMES
-from sandbox.kernels import norm3, norm_sqr3
+from sandbox.kernels import norm3, norm_sqr3, zeros
 
 __all__ = ["Distance", "DistanceParams", "PairSelection", "colour_pairs", "TEAR_AT_DOC"]
 
@@ -339,7 +339,7 @@ class Distance(Constraint):
             w_sum = w[i] + w[j]
             d = x[j] - x[i]
             length = norm3(d)
-            self.delta[k] = ti.Vector.zero(self.system.dtype, 3)
+            self.delta[k] = zeros(self.system.dtype, 3)
             self.active[k] = 0
             if w_sum > 0 and length > 1e-12 and self._intact(k):
                 c = self._violation(k, length, limit, inequality)
@@ -349,7 +349,7 @@ class Distance(Constraint):
         ti.loop_config(serialize=self.system.serial)
         for p in range(self.system.n):
             if w[p] > 0:
-                total = ti.Vector.zero(self.system.dtype, 3)
+                total = zeros(self.system.dtype, 3)
                 active = 0
                 for e in range(self.adj_start[p], self.adj_start[p + 1]):
                     k = self.adj_pair[e]

@@ -65,6 +65,7 @@ import taichi as ti
 from pydantic import BaseModel, ConfigDict, Field, Strict
 
 from sandbox import Constraint, register_constraint, runtime
+from sandbox.kernels import zeros
 
 __all__ = ["SelfCollision", "SelfCollisionParams"]
 
@@ -405,7 +406,7 @@ class SelfCollision(Constraint):
                 for p in range(s.n):
                     d = self._moves(p)
                     low, high = ti.min(low, d), ti.max(high, d)
-                middle, moved = 0.5 * (low + high), ti.Vector.zero(s.dtype, 2)
+                middle, moved = 0.5 * (low + high), zeros(s.dtype, 2)
                 for p in range(s.n):
                     d = self._moves(p) - middle
                     moved = ti.max(moved, ti.Vector([d[0] ** 2 + d[1] ** 2 + d[2] ** 2, d[3] ** 2 + d[4] ** 2 + d[5] ** 2]))
@@ -541,7 +542,7 @@ class SelfCollision(Constraint):
                 for slot in range(self.triangle_count[p]):
                     depth = self._face_of(p, self.triangles[p, slot], s.x)[3]
                     self.face_near[p, slot] = ti.cast(depth > -NEAR * self.margin, ti.i32)
-                    self.face_weights[p, slot] = ti.Vector.zero(s.dtype, 3)
+                    self.face_weights[p, slot] = zeros(s.dtype, 3)
         ti.loop_config(serialize=True)
         for _ in range(self._remark[None]):
             if ti.static(s.serial and self.n_triangles > 0):   # the serial passes' list of them
@@ -708,7 +709,7 @@ class SelfCollision(Constraint):
         xp = x[point]
         d = xp - (b[0] * x[k[0]] + b[1] * x[k[1]] + b[2] * x[k[2]])
         dist = d.norm()
-        normal = d / dist if dist > 0 else ti.Vector.zero(self.system.dtype, 3)
+        normal = d / dist if dist > 0 else zeros(self.system.dtype, 3)
         weight = w[point] + b[0] ** 2 * w[k[0]] + b[1] ** 2 * w[k[1]] + b[2] ** 2 * w[k[2]]
         inverse = 1.0 / weight if weight > 0 and dist > 0 else 0.0
         return k, b, normal, self.thickness - dist, inverse
@@ -725,11 +726,11 @@ class SelfCollision(Constraint):
             for slot in range(self.triangle_count[p]):
                 if self.face_near[p, slot]:
                     k, b, normal, depth, inverse = self._face(p, slot, s.x)
-                    value = ti.Vector.zero(s.dtype, 3)
+                    value = zeros(s.dtype, 3)
                     if self._touching(mode, depth, inverse):
                         value = self._face_value(mode, p, k, b, normal, depth, inverse, x_start)
                     else:
-                        b = ti.Vector.zero(s.dtype, 3)
+                        b = zeros(s.dtype, 3)
                     self.face_value[p, slot], self.face_weights[p, slot] = value, b
 
     @ti.func
@@ -758,7 +759,7 @@ class SelfCollision(Constraint):
         s = self.system
         x, w = ti.static(s.x, s.inv_mass)
         xp = x[p]
-        total = ti.Vector.zero(s.dtype, 4)
+        total = zeros(s.dtype, 4)
         reach2 = ti.static(self.thickness ** 2 * (1.04 if mode == 1 else 1.0))
         for i in range(self.neighbour_count[p]):
             q = self.neighbours[p, i]
@@ -768,7 +769,7 @@ class SelfCollision(Constraint):
                 dist = ti.sqrt(dist2)
                 normal = d / dist
                 share = w[p] / (w[p] + w[q]) if w[p] + w[q] > 0 else 0.0
-                push = ti.Vector.zero(s.dtype, 3)
+                push = zeros(s.dtype, 3)
                 if ti.static(mode == 0):
                     push = -share * (self.thickness - dist) * normal
                 elif ti.static(mode == 1):
@@ -816,7 +817,7 @@ class SelfCollision(Constraint):
         ti.loop_config(serialize=True)
         for i in range(self.active_count[None]):
             p = self.active[i]
-            self.dx[p], self.hits[p] = ti.Vector.zero(s.dtype, 3), 0
+            self.dx[p], self.hits[p] = zeros(s.dtype, 3), 0
             if self.neighbour_count[p] > 0:
                 pairs = self._pairs(p, mode, x_start)
                 self.dx[p] += ti.Vector([pairs[0], pairs[1], pairs[2]])

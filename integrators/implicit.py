@@ -32,7 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, Strict
 
 from sandbox import runtime
 from sandbox import Evaluate, Integrator, Once, StepHistory, Update, register_integrator
-from sandbox.kernels import dot3, norm_sqr3
+from sandbox.kernels import dot3, norm_sqr3, zeros
 
 __all__ = ["BackwardEuler", "BDF2"]
 
@@ -143,7 +143,7 @@ class NewtonCG(Integrator):
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
             self.dx_trial[i] = self._offsets(i, dt)[1]
-            self.dv_trial[i] = ti.Vector.zero(s.dtype, 3)
+            self.dv_trial[i] = zeros(s.dtype, 3)
 
     @ti.func
     def _begin_rest(self, dt):
@@ -151,11 +151,11 @@ class NewtonCG(Integrator):
         self._cg[_RZ] = 0.0
         ti.loop_config(serialize=s.serial)
         for i in range(s.n):
-            r = ti.Vector.zero(s.dtype, 3)
+            r = zeros(s.dtype, 3)
             if s.inv_mass[i] > 0:   # (a and df are zero on pinned particles, u need not be)
                 r = s.mass[i] * self._offsets(i, dt)[0] + self._coef[_HF] * (s.mass[i] * s.a[i] + self.df[i])
             self.r[i] = r
-            self.dv[i] = ti.Vector.zero(s.dtype, 3)
+            self.dv[i] = zeros(s.dtype, 3)
             self.p[i] = s.inv_mass[i] * r
             self._cg[_RZ] += s.inv_mass[i] * norm_sqr3(r)
         self._cg[_RZ0] = self._cg[_RZ]
@@ -271,7 +271,7 @@ class BackwardEuler(NewtonCG):
     @ti.func
     def _offsets(self, i, dt):
         # u = 0, w = dt v
-        return ti.Vector.zero(self.system.dtype, 3), dt * self.system.v[i]
+        return zeros(self.system.dtype, 3), dt * self.system.v[i]
 
     @ti.func
     def _advance(self, p, dt):
@@ -327,7 +327,7 @@ class BDF2(NewtonCG):
     @ti.func
     def _offsets(self, i, dt):
         s = self.system
-        u = ti.Vector.zero(s.dtype, 3)
+        u = zeros(s.dtype, 3)
         w = 0.5 * dt * s.v[i]
         if self._coef[_MODE] > 0:
             u = (s.v[i] - self.v_prev[i]) / 3.0

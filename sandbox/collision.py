@@ -31,7 +31,7 @@ from . import runtime
 from .constraint import Constraint
 from .obstacles import BOX, CAPSULE, PLANE, SPHERE
 from .forces import ForceTerm
-from .kernels import dot3, mat_t_vec, mat_vec, norm3
+from .kernels import dot3, mat_t_vec, mat_vec, norm3, zeros
 
 __all__ = ["Collision"]
 
@@ -150,7 +150,7 @@ class Collision(Constraint, ForceTerm):
                     if e[k] > e[c]:
                         c = k
                 d = e[c]
-                n = ti.Vector.zero(self.system.dtype, 3)
+                n = zeros(self.system.dtype, 3)
                 n[c] = 1.0 if q[c] >= 0 else -1.0
         elif ti.static(kind == CAPSULE):
             s = ti.math.clamp(dot3(q, axis), -half[0], half[0])
@@ -181,7 +181,7 @@ class Collision(Constraint, ForceTerm):
 
     @ti.func
     def acceleration(self, x, v, p, t):
-        acc = ti.Vector.zero(self.system.dtype, 3)
+        acc = zeros(self.system.dtype, 3)
         for o in ti.static(range(self.count)):
             q = self._body(o, x[p])
             nd = self._distance(o, q)

@@ -21,7 +21,7 @@ forces (wind, obstacle repulsion).
 import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
-from .kernels import dot3, norm_sqr3
+from .kernels import dot3, norm_sqr3, zeros
 
 __all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "FORCE", "DIFFERENTIAL", "DEFINITE"]
 
@@ -120,7 +120,7 @@ class SpringForces:
         """
         d = xj - xi
         length2 = norm_sqr3(d)
-        df = ti.Vector.zero(self.dtype, 3)
+        df = zeros(self.dtype, 3)
         if length2 > 1e-24:
             inv_length = ti.rsqrt(length2)
             r = d * inv_length
@@ -139,7 +139,7 @@ class SpringForces:
     @ti.func
     def _pair(self, mode: ti.template(), rest, stiffness, kd, x, v, dx, dv, i, j, xi, vi):
         """What a spring from ``i`` to ``j`` contributes on ``i`` in pass ``mode`` (force or its change)."""
-        out = ti.Vector.zero(self.dtype, 3)
+        out = zeros(self.dtype, 3)
         if ti.static(mode == FORCE):
             out = self._spring_force(rest, stiffness, kd, xi, x[j], vi, v[j])
         else:
@@ -150,7 +150,7 @@ class SpringForces:
     @ti.func
     def _free_acceleration(self, x, v, p, f, t):
         """Acceleration of particle ``p`` from the spring force ``f`` plus gravity, drag and force terms."""
-        acc = ti.Vector.zero(self.dtype, 3)
+        acc = zeros(self.dtype, 3)
         w = self.inv_mass[p]
         if w > 0:
             acc = (f - self._env[3] * v[p]) * w + ti.Vector([self._env[0], self._env[1], self._env[2]])
@@ -162,9 +162,9 @@ class SpringForces:
     def _free_differential(self, x, v, dx, dv, p, df, t):
         """The change of particle ``p``'s force [N] from the springs' ``df``, drag and force terms that
         define ``differential``; zero for a pinned particle (its motion is prescribed)."""
-        out = ti.Vector.zero(self.dtype, 3)
+        out = zeros(self.dtype, 3)
         if self.inv_mass[p] > 0:
-            da = ti.Vector.zero(self.dtype, 3)
+            da = zeros(self.dtype, 3)
             for term in ti.static(self.differential_terms()):
                 da += term.differential(x, v, dx, dv, p, t)
             out = df - self._env[3] * dv[p] + self.mass[p] * da
@@ -215,7 +215,7 @@ class SpringForces:
             # each spring once: the six springs from a particle towards +offsets ...
             # the cloth's six spring records, read once for the loop (it cannot know that the force
             # stores below leave them alone)
-            table = ti.Matrix.zero(self.dtype, ti.static(len(GRID_OFFSETS) // 2), 4)
+            table = zeros(self.dtype, ti.static(len(GRID_OFFSETS) // 2), 4)
             for h in ti.static(range(len(GRID_OFFSETS) // 2)):
                 record = self._grid_spring[g, 2 * h]
                 table[h, 0], table[h, 1] = record.rest_length, record.ks
@@ -230,7 +230,7 @@ class SpringForces:
                     xp, vp = x[p], v[p]
                     for h in ti.static(range(len(GRID_OFFSETS) // 2)):
                         di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
-                        f = ti.Vector.zero(self.dtype, 3)
+                        f = zeros(self.dtype, 3)
                         if 0 <= i + di < nx and 0 <= j + dj < ny:
                             f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
                                            x, v, dx, dv, p, p + dj * nx + di, xp, vp)
@@ -242,7 +242,7 @@ class SpringForces:
                 for k in range(nx * ny):
                     p = first + k
                     i, j = k % nx, k // nx
-                    f = ti.Vector.zero(self.dtype, 3)
+                    f = zeros(self.dtype, 3)
                     for h in ti.static(range(len(GRID_OFFSETS) // 2)):
                         di, dj = ti.static(GRID_OFFSETS[2 * h][0], GRID_OFFSETS[2 * h][1])
                         f += self._grid_force[p, h]
@@ -255,7 +255,7 @@ class SpringForces:
                 p = k
                 if ti.static(not self._all_loose):
                     p = self._loose[k]
-                f = ti.Vector.zero(self.dtype, 3)
+                f = zeros(self.dtype, 3)
                 for e in range(self.adj_start[p], self.adj_start[p + 1]):
                     s = self.adj[e]
                     if s > 0:
@@ -278,7 +278,7 @@ class SpringForces:
             s0 = chunk * W
             # (read at run time: with a constant trip count LLVM unrolls the loop instead)
             m = ti.min(self._strip_width[None], self.n_csr_springs - s0)
-            out = [ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))]
+            out = [zeros(self.dtype, W) for _ in ti.static(range(3))]
             for k in range(m):
                 spring = self._csr[s0 + k]
                 f = self._pair(mode, spring.rest_length, spring.ks * spring.k_scale, spring.kd,
@@ -309,10 +309,10 @@ class SpringForces:
             m = ti.min(self._strip_width[None], nx - i0)
             # per spring family h and axis: this row's springs, the last row's; and the row before
             # that's for the one family that reaches two rows down, (0, 2)
-            here = [[ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
-            last = [[ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
-            before = [ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))]
-            total = [ti.Vector.zero(self.dtype, W) for _ in ti.static(range(3))]
+            here = [[zeros(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
+            last = [[zeros(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
+            before = [zeros(self.dtype, W) for _ in ti.static(range(3))]
+            total = [zeros(self.dtype, W) for _ in ti.static(range(3))]
             for j in range(ny):
                 row = first + j * nx + i0 - 2  # the particle of lane 0
                 for h in ti.static(range(H)):

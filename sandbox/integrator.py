@@ -8,6 +8,7 @@ from typing import Any, Callable, ClassVar
 import taichi as ti
 
 from . import runtime
+from .kernels import zeros
 
 __all__ = ["Integrator", "ButcherTableau", "ExplicitRK", "Evaluate", "Differential", "Update", "Once", "StepHistory",
            "STAGE_LOOP_PARTICLES", "stage_loop_fits"]
@@ -351,8 +352,8 @@ class ExplicitRK(Integrator):
     @ti.func
     def _trial(self, p, dt, i: ti.template()):
         # xt = x + dt sum_j a_ij kx_j ;  kx_i = v + dt sum_j a_ij kv_j
-        dx = ti.Vector.zero(self.system.dtype, 3)
-        dv = ti.Vector.zero(self.system.dtype, 3)
+        dx = zeros(self.system.dtype, 3)
+        dv = zeros(self.system.dtype, 3)
         for j in ti.static(range(i)):
             if ti.static(self.tableau.a[i][j] != 0.0):
                 dx += self.tableau.a[i][j] * self.kx[j][p]
@@ -363,8 +364,8 @@ class ExplicitRK(Integrator):
     @ti.func
     def _combine(self, p, dt):
         # y_{n+1} = y_n + dt sum_i b_i k_i
-        dx = ti.Vector.zero(self.system.dtype, 3)
-        dv = ti.Vector.zero(self.system.dtype, 3)
+        dx = zeros(self.system.dtype, 3)
+        dv = zeros(self.system.dtype, 3)
         for i in ti.static(range(self.tableau.stages)):
             if ti.static(self.tableau.b[i] != 0.0):
                 dx += self.tableau.b[i] * self.kx[i][p]
@@ -430,8 +431,8 @@ class ExplicitRK(Integrator):
     @ti.func
     def _weighted(self, p, w: ti.template(), m: ti.template()):
         # sum_j w_j (kx_j, kv_j) over the stages j < m, in the plan's order; stage m - 1 is in vt, acc
-        dx = ti.Vector.zero(self.system.dtype, 3)
-        dv = ti.Vector.zero(self.system.dtype, 3)
+        dx = zeros(self.system.dtype, 3)
+        dv = zeros(self.system.dtype, 3)
         for j in ti.static(range(m)):
             if ti.static(w[j] != 0.0):
                 if ti.static(j == 0):

@@ -35,21 +35,31 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
    function once (0.17 -> 0.05 s of a 1.4 s first step).
 
 9. **Taichi's own small-matrix methods cost compile time at every call** (``@``, ``transpose``,
-   ``dot``, ``norm``, ``norm_sqr``): each is a generic ``ti.func`` over the operands' shapes that
-   the frontend transforms anew for every inlined copy, 1-9 ms a call on the 2-core VM, a third
-   of the cape's frame kernel's frontend. The kernels use :func:`dot3`, :func:`norm_sqr3`,
-   :func:`norm3`, :func:`mat_vec` and :func:`mat_t_vec` instead, which spell out the same sums in
-   the same order (so the same floating-point results).
+   ``dot``, ``norm``, ``norm_sqr``, even ``ti.Vector.zero``): each is a generic ``ti.func`` over
+   the operands' shapes that the frontend transforms anew for every inlined copy, 1-9 ms a call
+   on the 2-core VM, a third of the cape's frame kernel's frontend. The kernels use
+   :func:`zeros`, :func:`dot3`, :func:`norm_sqr3`, :func:`norm3`, :func:`mat_vec` and
+   :func:`mat_t_vec` instead, which spell out the same sums in the same order (so the same
+   floating-point results). They are plain Python functions that build the expressions
+   directly, not ``ti.func`` s: a ``ti.func`` costs about a millisecond of frontend a call even
+   for ``a[0] * b[0] + a[1] * b[1] + a[2] * b[2]`` (parsing its body is memoised, transforming
+   it is not). Their arguments are copied first, as a ``ti.func``'s are, so the IR is the one
+   the ``ti.func`` s gave (a switch to RK4 on the cape: the same positions, bit for bit, 0.1 s
+   less frontend).
 
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 """
 
+import types
+
 import numpy as np
 import taichi as ti
+from taichi.lang import impl
+from taichi.lang.matrix import make_matrix
 
 __all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source",
-           "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec"]
+           "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -60,38 +70,66 @@ def pack_pose(rotation, offset) -> np.ndarray:
     return np.concatenate([np.asarray(rotation, dtype=np.float64).reshape(9), np.asarray(offset, dtype=np.float64)])
 
 
-@ti.func
+# (rule 9: plain functions that Taichi's frontend calls directly; each copies its arguments, as a ti.func
+# does)
+
+def _in_kernels(function):
+    # marked as Taichi's own functions are, so that the frontend calls it without its warning about a
+    # "non-taichi function" (it reads has_print of what it calls so)
+    function._is_taichi_function = True
+    function.func = types.SimpleNamespace(has_print=False)
+    return function
+
+
+def _value(a):
+    return impl.expr_init_func(a)
+
+
+def _at(a, *index):
+    return impl.subscript(None, a, *index)
+
+
+@_in_kernels
+def zeros(dtype, n: int, m: int | None = None):
+    """``ti.Vector.zero(dtype, n)`` (or ``ti.Matrix.zero(dtype, n, m)``) in a kernel (rule 9)."""
+    return make_matrix([0] * n if m is None else [[0] * m for _ in range(n)], dtype)
+
+
+@_in_kernels
 def dot3(a, b):
-    """``a . b`` of two 3-vectors (rule 9)."""
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    """``a . b`` of two 3-vectors, in a kernel (rule 9)."""
+    a, b = _value(a), _value(b)
+    return _at(a, 0) * _at(b, 0) + _at(a, 1) * _at(b, 1) + _at(a, 2) * _at(b, 2)
 
 
-@ti.func
+@_in_kernels
 def norm_sqr3(a):
-    """``|a|^2`` of a 3-vector (rule 9)."""
-    return a[0] * a[0] + a[1] * a[1] + a[2] * a[2]
+    """``|a|^2`` of a 3-vector, in a kernel (rule 9)."""
+    a = _value(a)
+    return _at(a, 0) * _at(a, 0) + _at(a, 1) * _at(a, 1) + _at(a, 2) * _at(a, 2)
 
 
-@ti.func
+@_in_kernels
 def norm3(a):
-    """``|a|`` of a 3-vector (rule 9)."""
-    return ti.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    """``|a|`` of a 3-vector, in a kernel (rule 9)."""
+    a = _value(a)
+    return ti.sqrt(_at(a, 0) * _at(a, 0) + _at(a, 1) * _at(a, 1) + _at(a, 2) * _at(a, 2))
 
 
-@ti.func
+@_in_kernels
 def mat_vec(m, x):
-    """``m x`` for a 3 x 3 matrix and a 3-vector (rule 9)."""
-    return ti.Vector([m[0, 0] * x[0] + m[0, 1] * x[1] + m[0, 2] * x[2],
-                      m[1, 0] * x[0] + m[1, 1] * x[1] + m[1, 2] * x[2],
-                      m[2, 0] * x[0] + m[2, 1] * x[1] + m[2, 2] * x[2]])
+    """``m x`` for a 3 x 3 matrix and a 3-vector, in a kernel (rule 9)."""
+    m, x = _value(m), _value(x)
+    return make_matrix([_at(m, r, 0) * _at(x, 0) + _at(m, r, 1) * _at(x, 1) + _at(m, r, 2) * _at(x, 2)
+                        for r in range(3)])
 
 
-@ti.func
+@_in_kernels
 def mat_t_vec(m, x):
-    """``m^T x`` for a 3 x 3 matrix and a 3-vector (rule 9)."""
-    return ti.Vector([m[0, 0] * x[0] + m[1, 0] * x[1] + m[2, 0] * x[2],
-                      m[0, 1] * x[0] + m[1, 1] * x[1] + m[2, 1] * x[2],
-                      m[0, 2] * x[0] + m[1, 2] * x[1] + m[2, 2] * x[2]])
+    """``m^T x`` for a 3 x 3 matrix and a 3-vector, in a kernel (rule 9)."""
+    m, x = _value(m), _value(x)
+    return make_matrix([_at(m, 0, c) * _at(x, 0) + _at(m, 1, c) * _at(x, 1) + _at(m, 2, c) * _at(x, 2)
+                        for c in range(3)])
 
 
 @ti.func

@@ -16,7 +16,7 @@ import taichi as ti
 from . import runtime
 from .build import SystemArrays
 from .forces import GRID_OFFSETS, STRIP, ForceTerm, SpringForces, is_fused_term
-from .kernels import copy, norm3, norm_sqr3
+from .kernels import copy, norm3, norm_sqr3, zeros
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
 
@@ -456,7 +456,7 @@ class ParticleSystem(SpringForces):
 
     @ti.kernel
     def _momentum(self):
-        self._sum3[None] = ti.Vector.zero(self.dtype, 3)
+        self._sum3[None] = zeros(self.dtype, 3)
         for q in self.v:
             self._sum3[None] += self.mass[q] * self.v[q]
 

@@ -20,7 +20,7 @@ import taichi as ti
 from . import runtime
 from .scene import WindSpec
 from .forces import ForceTerm
-from .kernels import dot3
+from .kernels import dot3, zeros
 
 __all__ = ["Wind"]
 
@@ -78,7 +78,7 @@ class Wind(ForceTerm):
     @ti.func
     def acceleration(self, x, v, p, t):
         w = ti.static(self._field)
-        acc = ti.Vector.zero(w.dtype, 3)
+        acc = zeros(w.dtype, 3)
         if w[7] > 0:
             d = ti.Vector([w[0], w[1], w[2]])
             speed = w[3]
@@ -94,7 +94,7 @@ class Wind(ForceTerm):
         # the change of the acceleration above for dx, dv (for implicit integrators): the gust's
         # phase moves with x, the coupling pulls against v
         w = ti.static(self._field)
-        da = ti.Vector.zero(w.dtype, 3)
+        da = zeros(w.dtype, 3)
         if w[7] > 0:
             d = ti.Vector([w[0], w[1], w[2]])
             phase = w[6] * (t - dot3(d, x[p]) / w[3])
