@@ -283,9 +283,10 @@ def test_every_key_and_button_does_something(display, tmp_path):
         key("space")
         here = v.wait_for(lambda s: s["paused"])
         v.xdotool("mousemove", *map(round, camera.project(here["positions"][NX + 1], *TALL)))
-        under = v.wait_for(lambda s: s["hover"] is not None)
+        # (a frame or two can still report the hover of the mouse's last place, off the drag: wait for this one)
+        v.wait_for(lambda s: s["hover"] == NX + 1)
         key("p")
-        v.wait_for(lambda s: under["hover"] in s["pinned"])
+        v.wait_for(lambda s: NX + 1 in s["pinned"])
         key("space")
 
         # i and its button switch the integrator
