@@ -21,10 +21,11 @@ substeps is inside the kernel and everything runs serially, so a frame of ten
 substeps is one launch, divergence checks included (a measurement every
 ``Simulation.check_interval`` steps, counted across calls; the kernel stops
 after one that finds trouble and the host's measurement says why). **Step
-mode** (GPUs and large systems): the loops are parallel, so a step is one launch, plus one per relaxation pass and one to
-finish when there are constraints: all passes in that launch (unrolled at
-compile time, up to :data:`UNROLLED_PASSES` without a tolerance), else one
-launch per pass (a parallel loop cannot be nested in a runtime loop).
+mode** (GPUs and large systems): the loops are parallel, so a step is one
+launch, plus one per relaxation pass and one to finish when there are
+constraints: all passes in that launch (unrolled at compile time, up to
+:data:`UNROLLED_PASSES` without a tolerance), else one launch per pass (a
+parallel loop cannot be nested in a runtime loop).
 
 The integrator and the constraints know nothing of each other or of the
 force terms: each contributes ``ti.func`` s, and this module only orders them.
