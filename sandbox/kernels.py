@@ -47,6 +47,15 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
    the ``ti.func`` s gave (a switch to RK4 on the cape: the same positions, bit for bit, 0.1 s
    less frontend).
 
+10. **A kernel launched from Python costs far more than the launch itself**: Taichi's path checks
+    and converts every argument, looks up the template instance (a data-oriented owner is a
+    template, and ``isinstance`` and ``hasattr`` on it go through its ``__getattribute__``) and
+    keeps autodiff's books. A call of the compiled step's frame kernel for one step of a 32 x 32
+    cloth took 114 us so on the 2-core VM, of which the C++ launch (with the step) was 20.
+    :class:`Launch` goes through Taichi once, to compile, and then straight to the C++ launch: 23
+    us. Attribute reads on a data-oriented object cost about a microsecond each for the same
+    reason, so the compiled step's driver keeps what it reads in a plain object.
+
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 """
@@ -56,10 +65,14 @@ import types
 import numpy as np
 import taichi as ti
 from taichi.lang import impl
+from taichi.lang.exception import handle_exception_from_cpp
 from taichi.lang.matrix import make_matrix
+from taichi.lang.util import cook_dtype
+from taichi.types import ndarray_type, primitive_types
+from taichi.types.utils import is_signed
 
 __all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source",
-           "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec"]
+           "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec", "Launch"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -221,3 +234,74 @@ def memoise_function_source() -> bool:
     shim.fill, shim._memoised, getsourcelines._memoised = fill, True, True
     kernel_impl.getsourcelines, kernel_impl.textwrap = getsourcelines, shim
     return True
+
+
+class Launch:
+    """A kernel method of a data-oriented object, called as the method is, launched straight
+    through Taichi's C++ launch once compiled (rule 10).
+
+    The first call goes through Taichi's own path (which compiles the kernel and checks the
+    arguments); later calls set the arguments on a launch context and launch the compiled kernel
+    (a few microseconds besides the launch, against 90 through Taichi's path). A call goes through
+    Taichi's path again after Taichi was reset, the first time its numpy arrays have a dtype or a
+    number of dimensions (Taichi compiles an instance of the kernel for each), and whenever an
+    array is not C-contiguous (Taichi copies it) or not a numpy array.
+
+    For kernels whose arguments are scalars (``float``, integer types) and ``ti.types.ndarray()``
+    s passed as numpy arrays, whose only template is the owner, without a return value or
+    ``print``: a kernel with other arguments is refused here.
+    """
+
+    def __init__(self, owner, name: str):
+        self._method = getattr(owner, name)   # Taichi's bound method
+        kernel = self._method._primal
+        arguments = kernel.arguments[1:]   # (the first is the owner)
+        kinds = []
+        for argument in arguments:
+            annotation = argument.annotation
+            if id(annotation) in primitive_types.real_type_ids:
+                kinds.append(float)
+            elif id(annotation) in primitive_types.integer_type_ids and is_signed(cook_dtype(annotation)):
+                kinds.append(int)
+            elif isinstance(annotation, ndarray_type.NdarrayType) and annotation.dtype is None and not annotation.needs_grad:
+                kinds.append(np.ndarray)
+            else:
+                raise TypeError(f"Launch: {name}'s argument {argument.name} is neither a float, a signed integer "
+                                f"nor an ndarray without a dtype")
+        if kernel.return_type is not None or kernel.has_print:
+            raise TypeError(f"Launch: {name} returns a value or prints")
+        self._kernel, self._owner, self._kinds, self._name = kernel, owner, tuple(kinds), name
+        self._has_arrays = np.ndarray in kinds
+        # Taichi's program, and its compiled instances of the kernel by the arrays' (dtype, ndim)
+        self._prog, self._compiled = None, {}
+
+    def __call__(self, *args):
+        prog = impl.get_runtime().prog
+        kinds = self._kinds
+        arrays = tuple((a.dtype, a.ndim) if type(a) is np.ndarray and a.flags.c_contiguous else None
+                       for a, kind in zip(args, kinds) if kind is np.ndarray) if self._has_arrays else ()
+        t_kernel = self._compiled.get(arrays) if prog is self._prog else None
+        if t_kernel is None or len(args) != len(kinds):
+            return self._through_taichi(args, prog, arrays)
+        context = t_kernel.make_launch_context()
+        for i, (kind, value) in enumerate(zip(kinds, args)):
+            if kind is float:
+                context.set_arg_float((i,), float(value))
+            elif kind is int:
+                context.set_arg_int((i,), int(value))
+            else:
+                context.set_arg_external_array_with_shape((i,), value.ctypes.data, value.nbytes, value.shape, 0)
+        try:
+            prog.launch_kernel(prog.compile_kernel(prog.config(), prog.get_device_caps(), t_kernel), context)
+        except Exception as e:   # (as Taichi's path reports it)
+            raise handle_exception_from_cpp(e) from None
+
+    def _through_taichi(self, args, prog, arrays) -> None:
+        if len(args) != len(self._kinds):
+            raise TypeError(f"{self._name} takes {len(self._kinds)} arguments, got {len(args)}")
+        self._method(*args)
+        if prog is not self._prog:
+            self._prog, self._compiled = prog, {}
+        if None not in arrays:   # (each of Taichi's instances by the arrays' dtypes and dimensions)
+            key = self._kernel.ensure_compiled(self._owner, *args)   # (compiled now: the key of that instance)
+            self._compiled[arrays] = self._kernel.compiled_kernels[key]

@@ -80,6 +80,7 @@ class Simulation:
         #: run fused parts as one compiled kernel per step or frame (False: every part from Python)
         self.fused = type(self).default_fused if fused is None else bool(fused)
         self._compiled: CompiledStep | None = None
+        self._compiled_run: tuple = (None,)   # (the compiled step, its run, its frame_mode)
         # integrators switched away from, by (class, parameters): each with its compiled step, so
         # switching back neither binds nor compiles again
         self._kept: dict = {}
@@ -254,16 +255,18 @@ class Simulation:
         key = self._fused_key[1:]   # (the integrator and the force terms, as step() found them)
         if self._compiled is None or self._compiled_key != key:
             self._compiled, self._compiled_key = CompiledStep(self), key
-        compiled, system, dt, done = self._compiled, self.system, float(self.dt), 0
+        if self._compiled_run[0] is not self._compiled:   # (its attributes cost ~1 us a read: read once)
+            self._compiled_run = (self._compiled, self._compiled.run, self._compiled.frame_mode)
+        (_, run, frame_mode), system, dt, done = self._compiled_run, self.system, float(self.dt), 0
         while done < n:
             interval = min(self.check_interval, _I32_MAX)
             due = interval - self.steps % interval   # the steps to the next divergence check
             t = system.time
-            if compiled.frame_mode:   # the checks run in the kernel, which stops after one that fails
-                ran, alarm = compiled.run(min(n - done, _I32_MAX), t, dt, drag, done, n,
+            if frame_mode:   # the checks run in the kernel, which stops after one that fails
+                ran, alarm = run(min(n - done, _I32_MAX), t, dt, drag, done, n,
                                           (due, interval, self.energy_growth_limit * self._energy_scale))
             else:   # chunks end on the checks, as they do step by step
-                ran, _ = compiled.run(min(n - done, due), t, dt, drag, done, n)
+                ran, _ = run(min(n - done, due), t, dt, drag, done, n)
                 alarm = ran == due
             for _ in range(ran):   # (step by step: the same rounding as the Python path's clock)
                 t += dt

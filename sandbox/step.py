@@ -34,7 +34,7 @@ force terms: each contributes ``ti.func`` s, and this module only orders them.
 
 import taichi as ti
 
-from .kernels import copy
+from .kernels import Launch, copy
 
 __all__ = ["CompiledStep", "FrameControl", "HandPath", "UNROLLED_PASSES"]
 
@@ -62,6 +62,9 @@ class CompiledStep:
         #: the substep loop inside the kernel (serial), or one launch per step (parallel)
         self.frame_mode = self.system.serial_forces
         self.has_constraints = bool(self.solver)
+        # what run() reads, in a plain object, and the kernels it launches, past Taichi's Python path
+        # (both cost microseconds a call on this data-oriented object: see sandbox.kernels, rule 10)
+        self._driver = _Driver(self)
 
     # -- the parts, in order ------------------------------------------------------------
 
@@ -168,19 +171,36 @@ class CompiledStep:
         Returns:
             ``(steps done, whether a measurement stopped them)``; step mode measures nothing.
         """
-        self.hand.set(drag, k0, n_drag)
+        return self._driver.run(steps, t0, dt, drag, k0, n_drag, check)
+
+
+class _Driver:
+    """:meth:`CompiledStep.run`, on what it reads of the step, kept here once."""
+
+    def __init__(self, step: CompiledStep):
+        self.system, self.solver = step.system, step.solver if step.has_constraints else None
+        self.set_hand, self.set_control, self.control, self.kinematics = (step.hand.set, step.control.set, step.control,
+                                                                          step.kinematics)
+        self.frame_mode, self.moving = step.frame_mode, len(step.kinematics) > 0
+        self.frame, self.frame_still = Launch(step, "_frame"), Launch(step, "_frame_still")
+        self.step, self.local = Launch(step, "_step"), Launch(step, "_local")
+        self.relax, self.finish = Launch(step, "_pass"), Launch(step, "_finish")
+        self.passes_finish = step._passes_finish   # (its passes are a template: Taichi's path)
+
+    def run(self, steps: int, t0: float, dt: float, drag, k0: int, n_drag: int, check: tuple) -> tuple[int, bool]:
+        self.set_hand(drag, k0, n_drag)
         solver = self.solver
         if self.frame_mode:
             first, every, limit = check
-            if solver:
-                self.control.set(solver.iterations, every, solver.tolerance, limit)
+            if solver is not None:
+                self.set_control(solver.iterations, every, solver.tolerance, limit)
             else:
-                self.control.set(0, every, 0.0, limit)
-            if len(self.kinematics):
-                self._frame(self.kinematics.table(t0, dt, steps), steps, t0, dt, first)
+                self.set_control(0, every, 0.0, limit)
+            if self.moving:
+                self.frame(self.kinematics.table(t0, dt, steps), steps, t0, dt, first)
             else:
-                self._frame_still(steps, t0, dt, first)
-            if solver:
+                self.frame_still(steps, t0, dt, first)
+            if solver is not None:
                 solver._iterations_used = None  # counted in the kernel; read when asked
             if first > steps:
                 return steps, False   # no check fell due (the outcome is read only when one did: ~13 us)
@@ -188,22 +208,22 @@ class CompiledStep:
             return done >> 1, bool(done & 1)
         poses = self.kinematics.table(t0, dt, steps)
         for k in range(steps):
-            self._step(poses, k, t0 + k * dt, dt)
-            if solver and solver.particle_local:
-                self._local(dt, solver.iterations, k)
+            self.step(poses, k, t0 + k * dt, dt)
+            if solver is not None and solver.particle_local:
+                self.local(dt, solver.iterations, k)
                 solver._iterations_used = solver.iterations
-            elif solver and solver.tolerance <= 0 and solver.iterations <= UNROLLED_PASSES:
-                self._passes_finish(dt, solver.iterations, k)
+            elif solver is not None and solver.tolerance <= 0 and solver.iterations <= UNROLLED_PASSES:
+                self.passes_finish(dt, solver.iterations, k)
                 solver._iterations_used = solver.iterations
-            elif solver:
+            elif solver is not None:
                 used = 0
                 for _ in range(solver.iterations):
-                    self._pass(dt)
+                    self.relax(dt)
                     used += 1
                     if solver.tolerance > 0 and solver.residual(self.system) <= solver.tolerance:
                         break
                 solver._iterations_used = used
-                self._finish(dt, k)
+                self.finish(dt, k)
         return steps, False
 
 

@@ -276,3 +276,54 @@ def test_obstacles_alone_project_particle_by_particle_as_the_pass_by_pass_path_d
     for mode in ("frame", "step"):
         np.testing.assert_allclose(runs[mode][0], x, rtol=0, atol=1e-9)
         np.testing.assert_allclose(runs[mode][1], v, rtol=0, atol=1e-6)
+
+
+def test_launch_gives_taichis_call_past_its_python_path_and_falls_back_where_taichi_would_compile():
+    import taichi as ti
+    from taichi.lang import kernel_impl
+
+    from sandbox.kernels import Launch
+
+    sandbox.init("cpu", "f64")
+
+    @ti.data_oriented
+    class Sum:
+        def __init__(self):
+            self.out = ti.field(ti.f64, 4)
+
+        @ti.kernel
+        def add(self, values: ti.types.ndarray(), k: ti.i32, scale: float):
+            for i in range(4):
+                self.out[i] += scale * values[i] + k
+
+        @ti.kernel
+        def templated(self, n: ti.template()):
+            self.out[0] = n
+
+    through_taichi, launched = Sum(), Sum()
+    add = Launch(launched, "add")
+    calls = []
+    original = kernel_impl.Kernel.__call__
+    kernel_impl.Kernel.__call__ = lambda self, *a, **k: (calls.append(self.func.__name__), original(self, *a, **k))[1]
+    try:
+        rng = np.random.default_rng(5)
+        arguments = [(rng.normal(size=4), int(k), float(rng.normal())) for k in range(-2, 3)]
+        for values, k, scale in arguments:
+            through_taichi.add(values, k, scale)
+        taichi_calls = calls.count("add")
+        for values, k, scale in arguments:
+            add(values, k, scale)
+        assert calls.count("add") - taichi_calls == 1   # the first call only: it compiles
+        assert np.array_equal(launched.out.to_numpy(), through_taichi.out.to_numpy())   # bit for bit
+        # an array of another dtype: Taichi's path once, which compiles another instance; then either
+        for dtype in (np.float32, np.float64, np.float32):
+            add(np.arange(4, dtype=dtype), 1, 2.0)
+            through_taichi.add(np.arange(4, dtype=dtype), 1, 2.0)
+        assert calls.count("add") - taichi_calls - 3 == 2
+        assert np.array_equal(launched.out.to_numpy(), through_taichi.out.to_numpy())
+    finally:
+        kernel_impl.Kernel.__call__ = original
+    with pytest.raises(TypeError, match="templated's argument n"):
+        Launch(launched, "templated")
+    with pytest.raises(TypeError, match="takes 3 arguments"):
+        Launch(launched, "add")(np.zeros(4), 1)
