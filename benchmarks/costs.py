@@ -6,8 +6,9 @@ Usage: python benchmarks/costs.py [--arch cpu] [--rounds 5] [--sizes 32 64 128 2
        [--steps 40] [--parts rk4 implicit self_collision relaxation sizes]
 
 ``--steps``: the steps of one ``Simulation.step`` call in the sizes part (40, about a frame of the
-128² cloth). Each call also pays its launch from Python (about 0.1-0.2 ms on the 2-core VM),
-a tenth of a 32² call of 40 steps: ``--steps 400`` leaves the step's own cost.
+128² cloth). Each call also pays its host work and launch (about 25 us on the 2-core VM), and
+the small cloths start each call with caches that the other sizes' calls cooled: ``--steps 400``
+leaves the step's own cost.
 
 Every figure is a median over interleaved rounds of the candidates it compares, in one
 process; ratios are of medians measured in the same run. A figure, not a test: the machine

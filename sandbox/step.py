@@ -95,7 +95,7 @@ class CompiledStep:
     @ti.kernel
     def _frame_still(self, steps: ti.i32, t0: float, dt: float, check: ti.i32):
         # nothing on a path (no moving pins or obstacles): no poses, whose ndarray argument alone costs
-        # ~30 us a launch from Python (2-core VM)
+        # ~7 us a launch (~26 through Taichi's Python path; 2-core VM, a launch of 0 steps 9 us without it)
         self._substeps(None, steps, t0, dt, check)
 
     @ti.func
