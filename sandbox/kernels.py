@@ -254,6 +254,8 @@ class Launch:
 
     def __init__(self, owner, name: str):
         self._method = getattr(owner, name)   # Taichi's bound method
+        if not hasattr(self._method, "_primal") or self._method._is_staticmethod:
+            raise TypeError(f"Launch: {name} is not a kernel method of a data-oriented object")
         kernel = self._method._primal
         arguments = kernel.arguments[1:]   # (the first is the owner)
         kinds = []

@@ -325,5 +325,7 @@ def test_launch_gives_taichis_call_past_its_python_path_and_falls_back_where_tai
         kernel_impl.Kernel.__call__ = original
     with pytest.raises(TypeError, match="templated's argument n"):
         Launch(launched, "templated")
+    with pytest.raises(TypeError, match="not a kernel method"):
+        Launch(launched, "__init__")
     with pytest.raises(TypeError, match="takes 3 arguments"):
         Launch(launched, "add")(np.zeros(4), 1)

@@ -167,6 +167,7 @@ def test_pause_step_reset_integrator_and_drag(viewer):
     # i switches the integrator live; space resumes
     viewer.xdotool("key", "i")
     switched = viewer.wait_for(lambda s: s["integrator"] != "symplectic_euler")
+    assert switched["switching_to"] is None and 0 < switched["last_switch_s"] < 60   # (announced, then switched)
     viewer.xdotool("key", "space")
     running = viewer.wait_for(lambda s: not s["paused"] and s["time"] > stepped["time"])
     assert running["integrator"] == switched["integrator"]

@@ -188,6 +188,10 @@ class ViewerWindow:
         self._last_cursor = None
         self._hover: int | None = None
         self._message = ""
+        #: the integrator that ``i`` asked for: the frame it was asked in says so, the next one switches
+        self._switch_to: str | None = None
+        #: the last switch [s] (its compile, and its first step tried and undone; None before one)
+        self.last_switch_s: float | None = None
         self._frame_clock: list[float] = []
         self._stats = {"energy": None, "residual": None, "integrator": None}
         self._last_input: float | None = None
@@ -224,12 +228,17 @@ class ViewerWindow:
 
     def _show_compiling(self) -> None:
         # the first frame compiles the step and the renderer's kernels (seconds): say so in the window
-        h = self.size[1]
-        with self.window.get_gui().sub_window("cloth-sandbox", 0.35, 0.45, 0.30, min(0.2, 60 / h)) as w:
-            w.text("compiling kernels…")
-            w.text("the first frame takes a few seconds")
+        self._notice("cloth-sandbox", "compiling kernels...", "the first frame takes a few seconds")
         self.canvas.set_background_color(BACKGROUND)
         self.window.show()
+
+    def _notice(self, title: str, *lines: str) -> None:
+        # a box in the middle of the window, over the scene and the panel (a title of its own: a sub-window
+        # of the same title in the same frame is the same window). ASCII: GGUI's font draws "…" as "?"
+        h = self.window.get_window_shape()[1]
+        with self.window.get_gui().sub_window(title, 0.35, 0.45, 0.30, min(0.2, 60 / max(h, 1))) as w:
+            for line in lines:
+                w.text(line)
 
     def _view_shift(self) -> float:
         # the scene is centred in the part of the window the panel leaves free
@@ -239,6 +248,8 @@ class ViewerWindow:
         return self.window.running and not self._quit
 
     def show(self, runner) -> None:
+        if self._switch_to is not None:   # (the last frame said so)
+            self._switch_integrator(runner)
         clock = self.clock
         clock.start()
         self._handle_events(runner)
@@ -265,6 +276,8 @@ class ViewerWindow:
         clock.lap("draw")
         if self.show_panel:
             self._panel(runner)
+        if self._switch_to is not None:
+            self._notice("switching", f"switching to {self._switch_to}:", "compiling its step...")
         clock.lap("panel")
         if self.quit_after is not None and runner.simulation.time >= self.quit_after:
             self._quit = True
@@ -411,18 +424,28 @@ class ViewerWindow:
             cam.zoom(math.exp(zoom * ZOOM_SPEED * elapsed))
 
     def _next_integrator(self, runner) -> None:
+        """``i``: the next registered integrator (after one already asked for in this frame). Its step
+        compiles when the next frame starts, for a second or more in which Taichi holds the process
+        (it keeps Python's lock while compiling): this frame says so in the window first."""
         import sandbox
 
+        names = sandbox.integrators()
+        current = self._switch_to or runner.simulation.integrator_name
+        self._switch_to = names[(names.index(current) + 1) % len(names)] if current in names else names[0]
+
+    def _switch_integrator(self, runner) -> None:
         from ..reload import switch_integrator
 
-        names = sandbox.integrators()
-        current = runner.simulation.integrator_name
-        following = names[(names.index(current) + 1) % len(names)] if current in names else names[0]
+        following, self._switch_to = self._switch_to, None
+        if following == runner.simulation.integrator_name:
+            return   # (round the whole list in one frame)
+        started = time.perf_counter()
         try:  # tried on one step: a plugin that fails to compile or run leaves the previous one running
             switch_integrator(runner.simulation, following)
             self._message = ""
         except Exception as exc:  # a broken third-party plugin must not close the window
             self._message = f"cannot switch to '{following}': {exc}"
+        self.last_switch_s = time.perf_counter() - started
 
     # -- hot reload (sandbox/reload.py): plugin files read again, the integrator re-selected ----------
 
@@ -548,6 +571,8 @@ class ViewerWindow:
             "positions": sim.positions().tolist(),
             "wind": {"enabled": sim.wind.enabled, "speed": sim.wind.speed},
             "message": self._message,
+            "switching_to": self._switch_to,
+            "last_switch_s": self.last_switch_s,
             "window": list(self.window.get_window_shape()),
             "panel": self.show_panel,
             "layout": getattr(self, "layout", {}),
