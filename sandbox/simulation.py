@@ -264,7 +264,7 @@ class Simulation:
             t = system.time
             if frame_mode:   # the checks run in the kernel, which stops after one that fails
                 ran, alarm = run(min(n - done, _I32_MAX), t, dt, drag, done, n,
-                                          (due, interval, self.energy_growth_limit * self._energy_scale))
+                                 (due, interval, self.energy_growth_limit * self._energy_scale))
             else:   # chunks end on the checks, as they do step by step
                 ran, _ = run(min(n - done, due), t, dt, drag, done, n)
                 alarm = ran == due
