@@ -319,7 +319,7 @@ def test_launch_gives_taichis_call_past_its_python_path_and_falls_back_where_tai
         for dtype in (np.float32, np.float64, np.float32):
             add(np.arange(4, dtype=dtype), 1, 2.0)
             through_taichi.add(np.arange(4, dtype=dtype), 1, 2.0)
-        assert calls.count("add") - taichi_calls - 3 == 2
+        assert calls.count("add") - taichi_calls - 3 == 2   # Launch's trips in all: its first call, its first f32 one
         assert np.array_equal(launched.out.to_numpy(), through_taichi.out.to_numpy())
     finally:
         kernel_impl.Kernel.__call__ = original
