@@ -190,6 +190,7 @@ class ViewerWindow:
         self._message = ""
         #: the integrator that ``i`` asked for: the frame it was asked in says so, the next one switches
         self._switch_to: str | None = None
+        self._reload_asked = False   # (u, likewise)
         #: the last switch [s] (its compile, and its first step tried and undone; None before one)
         self.last_switch_s: float | None = None
         self._frame_clock: list[float] = []
@@ -248,7 +249,9 @@ class ViewerWindow:
         return self.window.running and not self._quit
 
     def show(self, runner) -> None:
-        if self._switch_to is not None:   # (the last frame said so)
+        if self._reload_asked:   # (the last frame said so)
+            self._reload(runner)
+        if self._switch_to is not None:
             self._switch_integrator(runner)
         clock = self.clock
         clock.start()
@@ -276,7 +279,9 @@ class ViewerWindow:
         clock.lap("draw")
         if self.show_panel:
             self._panel(runner)
-        if self._switch_to is not None:
+        if self._reload_asked:
+            self._notice("reloading", "reloading the plugin files:", "compiling the step...")
+        elif self._switch_to is not None:
             self._notice("switching", f"switching to {self._switch_to}:", "compiling its step...")
         clock.lap("panel")
         if self.quit_after is not None and runner.simulation.time >= self.quit_after:
@@ -450,9 +455,14 @@ class ViewerWindow:
     # -- hot reload (sandbox/reload.py): plugin files read again, the integrator re-selected ----------
 
     def _reload_plugins(self, runner) -> None:
-        """``u``: every loaded plugin file from disk again; a failure keeps the old code and says why."""
+        """``u``: every loaded plugin file from disk again; a failure keeps the old code and says why.
+        It compiles the integrator's step again: as for ``i``, this frame says so and the next reloads."""
+        self._reload_asked = True
+
+    def _reload(self, runner) -> None:
         from ..reload import reload_plugins
 
+        self._reload_asked = False
         try:
             self._message = reload_plugins(runner.simulation)
         except Exception as exc:  # the window stays open with the previous integrator
