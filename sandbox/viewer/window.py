@@ -456,7 +456,8 @@ class ViewerWindow:
 
     def _reload_plugins(self, runner) -> None:
         """``u``: every loaded plugin file from disk again; a failure keeps the old code and says why.
-        It compiles the integrator's step again: as for ``i``, this frame says so and the next reloads."""
+        It compiles the integrator's step again when that comes from a file: as for ``i``, this frame
+        says so and the next reloads."""
         self._reload_asked = True
 
     def _reload(self, runner) -> None:
