@@ -458,7 +458,12 @@ class ViewerWindow:
         """``u``: every loaded plugin file from disk again; a failure keeps the old code and says why.
         It compiles the integrator's step again when that comes from a file: as for ``i``, this frame
         says so and the next reloads."""
-        self._reload_asked = True
+        from ..reload import plugin_files
+
+        if plugin_files():
+            self._reload_asked = True
+        else:
+            self._reload(runner)   # (nothing to compile: it only says so)
 
     def _reload(self, runner) -> None:
         from ..reload import reload_plugins
