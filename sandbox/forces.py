@@ -21,9 +21,10 @@ forces (wind, obstacle repulsion).
 import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
-from .kernels import dot3, norm_sqr3, zeros
+from .kernels import dot3, norm_sqr3, vector_pass, vector_passes, zeros
 
-__all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "FORCE", "DIFFERENTIAL", "DEFINITE"]
+__all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "STRIP_COLUMNS", "grid_strips",
+           "FORCE", "DIFFERENTIAL", "DEFINITE"]
 
 # the spring passes: accelerations, the force's exact differential, its definite part
 FORCE, DIFFERENTIAL, DEFINITE = 0, 1, 2
@@ -34,11 +35,26 @@ GRID_OFFSETS = ((1, 0, STRUCTURAL), (-1, 0, STRUCTURAL), (0, 1, STRUCTURAL), (0,
                 (1, 1, SHEAR), (-1, -1, SHEAR), (-1, 1, SHEAR), (1, -1, SHEAR),
                 (2, 0, BENDING), (-2, 0, BENDING), (0, 2, BENDING), (0, -2, BENDING))
 
-#: on the CPU, the grid path works in strips of up to this many columns (its local arrays' length)
+#: on the CPU, the general path evaluates its springs this many at a time (its local arrays' length)
 STRIP = 32
+#: on the CPU, the grid path walks a cloth in strips of at most this many columns
+STRIP_COLUMNS = 64
 # (SpringForces._grid_strips keeps the springs of the last two rows: every +offset reaches at most two
 # rows down, and only (0, 2) two)
 assert [dj for _, dj, _ in GRID_OFFSETS[::2]] == [0, 1, 1, 1, 0, 2]
+
+
+def grid_strips(nx: int) -> tuple[int, int]:
+    """``(strips, columns)``: the fewest strips of at most :data:`STRIP_COLUMNS` columns that cover a
+    cloth ``nx`` columns wide, as even as they go (the last may be narrower).
+
+    Each strip is a walk down the cloth's rows. Fewer, wider walks cost less per particle on
+    large cloths (2-core VM, symplectic Euler, ns a particle-step with 32 columns against 128:
+    256², 17.7-19.1 against 14.2-14.6; 512², 22.9-27.8 against 16.8-17.0), and a strip's halo
+    (the two columns either side whose springs it evaluates again) is a smaller share of it.
+    """
+    strips = -(-nx // STRIP_COLUMNS)
+    return strips, -(-nx // strips)
 
 
 @ti.data_oriented
@@ -277,7 +293,7 @@ class SpringForces:
         for chunk in range((self.n_csr_springs + W - 1) // W):
             s0 = chunk * W
             # (read at run time: with a constant trip count LLVM unrolls the loop instead)
-            m = ti.min(self._strip_width[None], self.n_csr_springs - s0)
+            m = ti.min(self._lanes[0], self.n_csr_springs - s0)
             out = [zeros(self.dtype, W) for _ in ti.static(range(3))]
             for k in range(m):
                 spring = self._csr[s0 + k]
@@ -291,22 +307,25 @@ class SpringForces:
     @ti.func
     def _grid_strips(self, mode: ti.template(), x, v, dx, dv, out, t, table, nx: ti.template(),
                      ny: ti.template(), first: ti.template()):
-        """The grid path on the CPU: a cloth in strips of up to :data:`STRIP` columns, walked row by row.
+        """The grid path on the CPU: a cloth in strips of columns (:func:`grid_strips`), walked row by row.
 
         Every loop over a row of a strip reads fields and writes only local arrays, so LLVM
         vectorises it (a loop that stores to a field does not: to LLVM the store might move the
         field's base pointer); only the last loop, which stores each particle's result, is scalar.
-        Each spring is evaluated once, as on the per-particle path: a row keeps its springs
+        The loops over springs run in whole vectors (:func:`~sandbox.kernels.vector_passes`, rule 11
+        of :mod:`sandbox.kernels`). Each spring's force is summed once, as on the per-particle path: a row keeps its springs
         towards +offsets in local arrays (lane ``k`` is column ``i0 - 2 + k``: the strip's columns
         and two more on either side), and the next two rows take their springs towards -offsets
         from there. The sums run in the per-particle path's order.
         """
-        W, H = ti.static(STRIP + 4, len(GRID_OFFSETS) // 2)
+        strips, columns = ti.static(grid_strips(nx))
+        W, H = ti.static(columns + 4, len(GRID_OFFSETS) // 2)
         ti.loop_config(serialize=self.serial_forces)
-        for strip in range(ti.static((nx + STRIP - 1) // STRIP)):
-            i0 = strip * STRIP
-            # (read at run time: with a constant trip count LLVM unrolls the row loops instead)
-            m = ti.min(self._strip_width[None], nx - i0)
+        for strip in range(strips):
+            i0 = strip * columns
+            # (the lanes' limit read at run time: with a constant trip count LLVM unrolls the row loops
+            # instead of vectorising them)
+            m = ti.min(self._lanes[1], columns, nx - i0)
             # per spring family h and axis: this row's springs, the last row's; and the row before
             # that's for the one family that reaches two rows down, (0, 2)
             here = [[zeros(self.dtype, W) for _ in ti.static(range(3))] for _ in ti.static(range(H))]
@@ -324,13 +343,16 @@ class SpringForces:
                         for a in ti.static(range(3)):
                             here[h][a][k] = 0.0
                     if j + dj < ny:  # the columns whose neighbour (i + di, j + dj) is on the cloth
-                        for k in range(ti.max(lo, 2 - i0, 2 - i0 - di),
-                                       ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)):
-                            p = row + k
-                            f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
-                                           x, v, dx, dv, p, p + dj * nx + di, x[p], v[p])
-                            for a in ti.static(range(3)):
-                                here[h][a][k] = f[a]
+                        k0 = ti.max(lo, 2 - i0, 2 - i0 - di)
+                        k1 = ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)
+                        for vp in range(vector_passes(k0, k1)):
+                            start, end = vector_pass(vp, k0, k1)
+                            for k in range(start, end):
+                                p = row + k
+                                f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                               x, v, dx, dv, p, p + dj * nx + di, x[p], v[p])
+                                for a in ti.static(range(3)):
+                                    here[h][a][k] = f[a]
                 # each particle: +f of its six springs, -f of the six its neighbours hold towards it
                 for k in range(2, m + 2):
                     for a in ti.static(range(3)):

@@ -15,7 +15,7 @@ import taichi as ti
 
 from . import runtime
 from .build import SystemArrays
-from .forces import GRID_OFFSETS, STRIP, ForceTerm, SpringForces, is_fused_term
+from .forces import GRID_OFFSETS, STRIP, STRIP_COLUMNS, ForceTerm, SpringForces, is_fused_term
 from .kernels import copy, norm3, norm_sqr3, zeros
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
@@ -121,9 +121,10 @@ class ParticleSystem(SpringForces):
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
         runtime.write(self._set_env)
         self._sum3 = ti.Vector.field(3, fp, ())
-        # the strips' width as a runtime value: a constant trip count would be unrolled, not vectorised
-        self._strip_width = ti.field(ti.i32, ())
-        runtime.write(lambda: self._strip_width.fill(STRIP))
+        # the lanes of the general path's chunks and of the grid path's strips, as runtime values: a
+        # constant trip count would be unrolled, not vectorised
+        self._lanes = ti.field(ti.i32, 2)
+        runtime.write(lambda: self._lanes.from_numpy(np.array([STRIP, STRIP_COLUMNS], dtype=np.int32)))
 
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []
