@@ -21,7 +21,7 @@ forces (wind, obstacle repulsion).
 import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
-from .kernels import dot3, norm_sqr3, vector_pass, vector_passes, zeros
+from .kernels import dot3, norm_sqr3, zeros
 
 __all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "STRIP_COLUMNS", "grid_strips",
            "FORCE", "DIFFERENTIAL", "DEFINITE"]
@@ -37,24 +37,53 @@ GRID_OFFSETS = ((1, 0, STRUCTURAL), (-1, 0, STRUCTURAL), (0, 1, STRUCTURAL), (0,
 
 #: on the CPU, the general path evaluates its springs this many at a time (its local arrays' length)
 STRIP = 32
-#: on the CPU, the grid path walks a cloth in strips of at most this many columns
+#: on the CPU, the grid path walks a cloth in strips of at most this many columns (:func:`grid_strips`)
 STRIP_COLUMNS = 64
 # (SpringForces._grid_strips keeps the springs of the last two rows: every +offset reaches at most two
 # rows down, and only (0, 2) two)
 assert [dj for _, dj, _ in GRID_OFFSETS[::2]] == [0, 1, 1, 1, 0, 2]
 
 
-def grid_strips(nx: int) -> tuple[int, int]:
-    """``(strips, columns)``: the fewest strips of at most :data:`STRIP_COLUMNS` columns that cover a
-    cloth ``nx`` columns wide, as even as they go (the last may be narrower).
+#: the lanes of LLVM's vectorised loops in the strips (eight floats to an AVX2 register, two of doubles)
+VECTOR = 8
+# grid_strips' cost model, ns of a strip's row on the 2-core VM: a spring left to a vectorised loop's
+# scalar remainder, and a strip's own overhead (its loops' set-up, the halo's springs). Fitted to
+# symplectic Euler on cloths 20-32 columns wide, in one strip and in two (400 steps a call, one process)
+REMAINDER_LANE_NS, STRIP_ROW_NS = 6, 60
 
-    Each strip is a walk down the cloth's rows. Fewer, wider walks cost less per particle on
-    large cloths (2-core VM, symplectic Euler, ns a particle-step with 32 columns against 128:
-    256², 17.7-19.1 against 14.2-14.6; 512², 22.9-27.8 against 16.8-17.0), and a strip's halo
-    (the two columns either side whose springs it evaluates again) is a smaller share of it.
+
+def grid_strips(nx: int) -> tuple[int, int]:
+    """``(strips, columns)`` for a cloth ``nx`` columns wide: strips of ``columns`` (the last may be
+    narrower), at most :data:`STRIP_COLUMNS`, laid out to leave the fewest springs to LLVM's scalar
+    remainders for what the strips cost.
+
+    A row of a strip runs six loops over springs, one per family. LLVM vectorises each and leaves
+    its last ``lanes % VECTOR`` springs to a scalar remainder, several times as dear a spring. A
+    cloth in one strip has ``nx - |di|`` springs of offset ``di`` in a row: a 32-column cloth left
+    27 of its 187 to the remainders. Two strips of 16 leave none (a strip at the cloth's edge has
+    exactly its columns' springs), for one more strip's overhead: 32 x 32 symplectic Euler,
+    15.2-16.6 against 20.1-20.2 ns a particle-step; 24 x 32, 17.4 against 21.2. Fewer, wider
+    walks down the rows cost less on large cloths (512²: 18.5-20.9 ns in strips of 64 columns,
+    24.5-28.6 in strips of 32; 128 columns gave 17.3-17.9 but compiled much longer). All measured on the
+    2-core VM, one process, 40 or 400 steps a call.
     """
-    strips = -(-nx // STRIP_COLUMNS)
-    return strips, -(-nx // strips)
+    options = [(-(-nx // c), c) for c in range(VECTOR, STRIP_COLUMNS + 1, VECTOR) if c < nx]
+    if nx <= STRIP_COLUMNS:
+        options.append((1, nx))
+    return min(options, key=lambda o: (REMAINDER_LANE_NS * _remainder_lanes(nx, *o) + STRIP_ROW_NS * o[0], o[0]))
+
+
+def _remainder_lanes(nx: int, strips: int, columns: int) -> int:
+    """The springs a row of ``SpringForces._grid_strips`` leaves to scalar remainders (its lane ranges)."""
+    lanes = 0
+    for strip in range(strips):
+        i0 = strip * columns
+        m = min(columns, nx - i0)
+        for di, _, _ in GRID_OFFSETS[::2]:
+            lo, hi_extra = 2 - max(di, 0), max(-di, 0)
+            start, end = max(lo, 2 - i0, 2 - i0 - di), min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)
+            lanes += max(end - start, 0) % VECTOR
+    return lanes
 
 
 @ti.data_oriented
@@ -312,8 +341,7 @@ class SpringForces:
         Every loop over a row of a strip reads fields and writes only local arrays, so LLVM
         vectorises it (a loop that stores to a field does not: to LLVM the store might move the
         field's base pointer); only the last loop, which stores each particle's result, is scalar.
-        The loops over springs run in whole vectors (:func:`~sandbox.kernels.vector_passes`, rule 11
-        of :mod:`sandbox.kernels`). Each spring's force is summed once, as on the per-particle path: a row keeps its springs
+        Each spring is evaluated once, as on the per-particle path: a row keeps its springs
         towards +offsets in local arrays (lane ``k`` is column ``i0 - 2 + k``: the strip's columns
         and two more on either side), and the next two rows take their springs towards -offsets
         from there. The sums run in the per-particle path's order.
@@ -343,16 +371,13 @@ class SpringForces:
                         for a in ti.static(range(3)):
                             here[h][a][k] = 0.0
                     if j + dj < ny:  # the columns whose neighbour (i + di, j + dj) is on the cloth
-                        k0 = ti.max(lo, 2 - i0, 2 - i0 - di)
-                        k1 = ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)
-                        for vp in range(vector_passes(k0, k1)):
-                            start, end = vector_pass(vp, k0, k1)
-                            for k in range(start, end):
-                                p = row + k
-                                f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
-                                               x, v, dx, dv, p, p + dj * nx + di, x[p], v[p])
-                                for a in ti.static(range(3)):
-                                    here[h][a][k] = f[a]
+                        for k in range(ti.max(lo, 2 - i0, 2 - i0 - di),
+                                       ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)):
+                            p = row + k
+                            f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
+                                           x, v, dx, dv, p, p + dj * nx + di, x[p], v[p])
+                            for a in ti.static(range(3)):
+                                here[h][a][k] = f[a]
                 # each particle: +f of its six springs, -f of the six its neighbours hold towards it
                 for k in range(2, m + 2):
                     for a in ti.static(range(3)):

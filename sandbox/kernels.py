@@ -55,15 +55,6 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
     :class:`Launch` goes through Taichi once, to compile, and then straight to the C++ launch: 23
     us. Attribute reads on a data-oriented object cost about a microsecond each for the same
     reason, so the compiled step's driver keeps what it reads in a plain object.
-11. **A vectorised loop leaves its last lanes to a scalar remainder**: ``(end - start) % 8`` of
-    them for floats on AVX2, and a spring's force costs several times as much there as in a
-    vector lane. A row of the grid path's strips has six loops of springs, and on a 32 x 32 cloth
-    27 of a row's 187 springs went through the remainders. Such a loop runs in the passes of
-    :func:`vector_passes` and :func:`vector_pass`: its whole vectors, then its last
-    :data:`VECTOR` lanes again (those the first pass covered are computed again, to the same
-    values), so no lane is scalar. The passes are a runtime loop around the loop, whose body is
-    compiled once. A cheap body gains nothing: the sums of the strips in passes came out 15 %
-    slower.
 
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
@@ -81,8 +72,7 @@ from taichi.types import ndarray_type, primitive_types
 from taichi.types.utils import is_signed
 
 __all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source",
-           "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec", "VECTOR", "vector_passes", "vector_pass",
-           "Launch"]
+           "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec", "Launch"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -153,29 +143,6 @@ def mat_t_vec(m, x):
     m, x = _value(m), _value(x)
     return make_matrix([_at(m, 0, c) * _at(x, 0) + _at(m, 1, c) * _at(x, 1) + _at(m, 2, c) * _at(x, 2)
                         for c in range(3)])
-
-
-#: the lanes of LLVM's vectorised loops on the CPU (eight floats to an AVX2 register, two registers of doubles)
-VECTOR = 8
-
-
-@_in_kernels
-def vector_passes(lo, hi):
-    """How many passes :func:`vector_pass` splits the lanes ``lo <= k < hi`` into: 1 or 2 (rule 11)."""
-    lo, hi = _value(lo), _value(hi)
-    n = hi - lo
-    return 1 + ((n > VECTOR) & (n % VECTOR != 0))
-
-
-@_in_kernels
-def vector_pass(which, lo, hi):
-    """``(start, end)`` of pass ``which`` (0 or 1) of :func:`vector_passes` over the lanes ``lo <= k < hi``:
-    its whole vectors, then the last ``VECTOR`` lanes."""
-    which, lo, hi = _value(which), _value(lo), _value(hi)
-    n = hi - lo
-    split = n > VECTOR
-    return (ti.select(split & (which == 1), hi - VECTOR, lo),
-            ti.select(split & (which == 0), hi - n % VECTOR, hi))
 
 
 @ti.func
