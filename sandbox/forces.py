@@ -21,7 +21,7 @@ forces (wind, obstacle repulsion).
 import taichi as ti
 
 from .build import BENDING, SHEAR, STRUCTURAL
-from .kernels import dot3, norm_sqr3, zeros
+from .kernels import _in_kernels, dot3, norm_sqr3, zeros
 
 __all__ = ["ForceTerm", "SpringForces", "is_fused_term", "GRID_OFFSETS", "STRIP", "STRIP_COLUMNS", "grid_strips",
            "FORCE", "DIFFERENTIAL", "DEFINITE"]
@@ -64,8 +64,9 @@ def grid_strips(nx: int) -> tuple[int, int]:
     exactly its columns' springs), for one more strip's overhead: 32 x 32 symplectic Euler,
     15.2-16.6 against 20.1-20.2 ns a particle-step; 24 x 32, 17.4 against 21.2. Fewer, wider
     walks down the rows cost less on large cloths (512²: 18.5-20.9 ns in strips of 64 columns,
-    24.5-28.6 in strips of 32; 128 columns gave 17.3-17.9 but compiled much longer). All measured on the
-    2-core VM, one process, 40 or 400 steps a call.
+    24.5-28.6 in strips of 32, 17.3-17.9 in strips of 128; but with 128 a 128² cloth's first compile,
+    cold cache, took 5.5-6.8 s against 2.0-3.0). All measured on the 2-core VM, one process, 40 or
+    400 steps a call.
     """
     options = [(-(-nx // c), c) for c in range(VECTOR, STRIP_COLUMNS + 1, VECTOR) if c < nx]
     if nx <= STRIP_COLUMNS:
@@ -74,16 +75,24 @@ def grid_strips(nx: int) -> tuple[int, int]:
 
 
 def _remainder_lanes(nx: int, strips: int, columns: int) -> int:
-    """The springs a row of ``SpringForces._grid_strips`` leaves to scalar remainders (its lane ranges)."""
+    """The springs a row of ``SpringForces._grid_strips`` leaves to scalar remainders."""
     lanes = 0
     for strip in range(strips):
         i0 = strip * columns
-        m = min(columns, nx - i0)
         for di, _, _ in GRID_OFFSETS[::2]:
-            lo, hi_extra = 2 - max(di, 0), max(-di, 0)
-            start, end = max(lo, 2 - i0, 2 - i0 - di), min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)
+            start, end = family_lanes(di, i0, min(columns, nx - i0), nx)
             lanes += max(end - start, 0) % VECTOR
     return lanes
+
+
+@_in_kernels
+def family_lanes(di: int, i0, m, nx: int):
+    """``(start, end)``: the lanes ``k`` of a row of a strip (lane ``k`` is column ``i0 - 2 + k``; the strip
+    has ``m`` columns) whose springs towards ``+(di, dj)`` it evaluates: those the strip's particles
+    hold, and those its particles are the ``-(di, dj)`` neighbours of, that are on the cloth
+    (``nx`` columns). Python numbers, or values in a kernel."""
+    lo, hi_extra = 2 - max(di, 0), max(-di, 0)
+    return ti.max(lo, 2 - i0, 2 - i0 - di), ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)
 
 
 @ti.data_oriented
@@ -371,8 +380,8 @@ class SpringForces:
                         for a in ti.static(range(3)):
                             here[h][a][k] = 0.0
                     if j + dj < ny:  # the columns whose neighbour (i + di, j + dj) is on the cloth
-                        for k in range(ti.max(lo, 2 - i0, 2 - i0 - di),
-                                       ti.min(m + 2 + hi_extra, nx + 2 - i0, nx + 2 - i0 - di)):
+                        start, end = family_lanes(di, i0, m, nx)
+                        for k in range(start, end):
                             p = row + k
                             f = self._pair(mode, table[h, 0], table[h, 1] * table[h, 3], table[h, 2],
                                            x, v, dx, dv, p, p + dj * nx + di, x[p], v[p])

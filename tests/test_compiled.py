@@ -7,7 +7,7 @@ import pytest
 
 import sandbox
 from sandbox.build import build_arrays
-from sandbox.forces import STRIP_COLUMNS, grid_strips
+from sandbox.forces import STRIP_COLUMNS, _remainder_lanes, grid_strips
 from sandbox.system import ParticleSystem
 
 
@@ -81,12 +81,21 @@ def test_grid_path_equals_general_path_and_the_taichi_example():
     np.testing.assert_allclose(system.a.to_numpy(), expected, rtol=1e-10, atol=1e-10)
 
 
-@pytest.mark.parametrize("nx, ny", [(STRIP_COLUMNS + 5, 5), (2, 3)])
+def test_the_grid_strips_cover_the_cloth_and_leave_whole_vectors_where_they_can():
+    for nx in range(1, 600):
+        strips, columns = grid_strips(nx)
+        assert columns <= STRIP_COLUMNS and (strips - 1) * columns < nx <= strips * columns, nx
+    # a cloth of whole vectors, up to two strips' width: no spring left to a scalar remainder
+    assert [nx for nx in range(16, 2 * STRIP_COLUMNS + 1, 8) if _remainder_lanes(nx, *grid_strips(nx))] == []
+    assert _remainder_lanes(32, 1, 32) == 27   # (in one strip, of the row's 187 springs)
+
+
+@pytest.mark.parametrize("nx, ny", [(2 * STRIP_COLUMNS + 9, 4), (2, 3)])
 def test_the_vectorised_strips_give_the_per_particle_grid_path_and_the_general_path(nx, ny):
     # (and the general path's vectorised chunks give its one loop over the springs)
-    # (STRIP_COLUMNS + 5, 5): two strips, the second narrower, and rows with neighbours on all sides; (2, 3): narrow
-    strips, columns = grid_strips(STRIP_COLUMNS + 5)
-    assert strips == 2 and columns < STRIP_COLUMNS + 5 < 2 * columns
+    # (2 * STRIP_COLUMNS + 9, 4): three strips (one between two, the last narrower), rows with neighbours on all
+    # sides; (2, 3): narrow
+    assert grid_strips(nx)[0] == (3 if nx > 2 else 1)
     sandbox.init("cpu", "f64")
     scene = sandbox.load_scene(small_cloth(nx=nx, ny=ny))
     arrays = build_arrays(scene)
