@@ -66,8 +66,9 @@ def grid_strips(nx: int) -> tuple[int, int]:
     walks down the rows cost less on large cloths (512²: 18.5-20.9 ns in strips of 64 columns,
     24.5-28.6 in strips of 32, 17.3-17.9 in strips of 128; but with 128 a 128² cloth's first compile,
     cold cache, took 5.5-6.8 s against 2.0-3.5). All measured on the 2-core VM, one process, 40 or
-    400 steps a call. A cloth in two strips rather than one compiles longer: a warm switch to
-    explicit Euler on a 24- or 32-column scene took 0.1-0.15 s more (README, Performance).
+    400 steps a call. A cloth in two strips rather than one compiles longer: a warm switch
+    (explicit Euler, midpoint, RK4) on a 24- or 32-column scene took 0.1-0.2 s more (README,
+    Performance).
     """
     options = [(-(-nx // c), c) for c in range(VECTOR, STRIP_COLUMNS + 1, VECTOR) if c < nx]
     if nx <= STRIP_COLUMNS:
