@@ -304,24 +304,28 @@ class Distance(Constraint):
     @ti.func
     def _project_pair(self, x, k, limit: ti.template(), inequality: ti.template()):
         # x_i += w_i / (w_i + w_j) C r ;  x_j -= w_j / (w_i + w_j) C r
-        w = ti.static(self.system.inv_mass)
+        # (the geometry first: a slack pair of the inequality, most of a cloth's in a pass, reads no
+        # masses nor flags; `and` does not short-circuit in a kernel, so the tests are nested)
         i, j = self.ends[k][0], self.ends[k][1]
-        w_sum = w[i] + w[j]
         d = x[j] - x[i]
         length2 = norm_sqr3(d)
-        active = w_sum > 0 and length2 > 1e-24
-        if ti.static(self.breaks):
-            active = active and self._intact(k)
+        far = length2 > 1e-24
         if ti.static(inequality):  # a slack pair costs no square root and moves nothing
             reach = limit * self.rest_length[k]
-            active = active and length2 > reach * reach
-        if active:
-            inv_length = ti.rsqrt(length2)
-            step = self._violation(k, length2 * inv_length, limit, inequality) * inv_length / w_sum * d
-            if w[i] > 0:
-                x[i] += w[i] * step
-            if w[j] > 0:
-                x[j] -= w[j] * step
+            far = far and length2 > reach * reach
+        if far:
+            w = ti.static(self.system.inv_mass)
+            w_sum = w[i] + w[j]
+            active = w_sum > 0
+            if ti.static(self.breaks):
+                active = active and self._intact(k)
+            if active:
+                inv_length = ti.rsqrt(length2)
+                step = self._violation(k, length2 * inv_length, limit, inequality) * inv_length / w_sum * d
+                if w[i] > 0:
+                    x[i] += w[i] * step
+                if w[j] > 0:
+                    x[j] -= w[j] * step
 
     @ti.func
     def _gauss_seidel(self, x, limit: ti.template(), inequality: ti.template()):
