@@ -28,6 +28,7 @@ def field(data):
 
 
 def main(path, frames, size):
+    had_ini = os.path.exists("imgui.ini")  # GGUI leaves one in the current folder: not ours to leave
     ti.init(arch=ti.cpu, default_fp=ti.f32, log_level=ti.WARN)
     picture = np.load(path)
     pos, normal, colour, pinned = (field(picture[key]) for key in ("pos", "normal", "colour", "pinned"))
@@ -53,6 +54,8 @@ def main(path, frames, size):
         canvas.scene(scene)
         window.get_image_buffer_as_numpy()
     window.destroy()
+    if not had_ini and os.path.exists("imgui.ini"):
+        os.unlink("imgui.ini")
 
 
 if __name__ == "__main__":
