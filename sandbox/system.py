@@ -16,7 +16,7 @@ import taichi as ti
 from . import runtime
 from .build import SystemArrays
 from .forces import GRID_OFFSETS, STRIP, STRIP_COLUMNS, ForceTerm, SpringForces, is_fused_term
-from .kernels import copy, norm3, norm_sqr3, zeros
+from .kernels import Launch, copy, norm3, norm_sqr3, zeros
 
 __all__ = ["ParticleSystem", "ForceTerm", "is_fused_term", "SERIAL_PARTICLES", "SERIAL_FORCE_PARTICLES", "GRID_OFFSETS"]
 
@@ -82,6 +82,8 @@ class ParticleSystem(SpringForces):
     def __init__(self, arrays: SystemArrays, gravity=(0.0, -9.81, 0.0), drag: float = 0.0, grid: bool = True):
         fp = runtime.float_type()
         self.dtype = fp
+        #: numpy's type of this precision
+        self.numpy_dtype = np.float32 if fp == ti.f32 else np.float64
         self.n = len(arrays.positions)
         self.n_springs = len(arrays.springs)
         self.bodies = arrays.bodies
@@ -157,6 +159,7 @@ class ParticleSystem(SpringForces):
         self._tear_at = tear_at
         self._allocate_tearing()
         runtime.write(lambda: self._upload(STATE | SPRINGS | TOPOLOGY))
+        self._copy_positions = Launch(self, "_positions")
 
     def vector_field(self):
         """A new ``ti.Vector.field(3)`` of one vector per particle, in :attr:`x`'s layout (for an
@@ -221,7 +224,7 @@ class ParticleSystem(SpringForces):
 
     def to_float(self, array) -> np.ndarray:
         """``array`` as numpy floats of this system's precision (for ``from_numpy``)."""
-        return np.ascontiguousarray(array, dtype=np.float32 if self.dtype == ti.f32 else np.float64)
+        return np.ascontiguousarray(array, dtype=self.numpy_dtype)
 
     def _set_env(self) -> None:
         self._load_env(*self._gravity_value, self._drag_value)
@@ -481,6 +484,34 @@ class ParticleSystem(SpringForces):
     def set_particle(self, p: int, position, velocity) -> None:
         """Put particle ``p`` at ``position`` [m] with ``velocity`` [m/s]."""
         self._set_particle(p, *[float(c) for c in position], *[float(c) for c in velocity])
+
+    @ti.kernel
+    def _positions(self, out: ti.types.ndarray(), load: ti.i32):
+        # x into ``out`` (n x 3), or ``out`` into x with ``load``: a serial loop on the CPU, where the
+        # fields' own to_numpy / from_numpy wake Taichi's thread pool, which on a busy CPU waits for
+        # a core (the export's two processes, beside ffmpeg: 1.7 ms a frame's copy, against 0.07 idle)
+        ti.loop_config(serialize=self.serial)
+        for p in range(self.n):
+            for c in ti.static(range(3)):
+                if load:
+                    self.x[p][c] = out[p, c]
+                else:
+                    out[p, c] = self.x[p][c]
+
+    def read_positions(self, out: np.ndarray | None = None) -> np.ndarray:
+        """The positions [m] as ``n x 3`` numpy floats of this system's precision (into ``out``, C-contiguous,
+        if given); one launch (through :class:`~sandbox.kernels.Launch`), no copy of the field's own."""
+        if out is None:
+            out = np.empty((self.n, 3), self.numpy_dtype)
+        self._copy_positions(out, 0)
+        return out
+
+    def write_positions(self, values: np.ndarray) -> None:
+        """Set every position [m] from an ``n x 3`` array (as :meth:`read_positions` gives), one launch."""
+        values = self.to_float(values)
+        if values.shape != (self.n, 3):
+            raise ValueError(f"positions of {self.n} particles are {self.n} x 3, got {values.shape}")
+        self._copy_positions(values, 1)
 
     @ti.kernel
     def copy_state(self, x_from: ti.template(), v_from: ti.template(), x_to: ti.template(), v_to: ti.template()):

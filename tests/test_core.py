@@ -144,6 +144,25 @@ def test_energy_terms():
 # -- API ---------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+def test_positions_read_and_written_in_one_launch_match_the_field(precision):
+    # ParticleSystem.read_positions / write_positions (what the export's two processes send each frame)
+    sim = sandbox.Simulation(cloth(pins=["top_edge"]), precision=precision)
+    sim.step(20)
+    system = sim.system
+    x = system.read_positions()
+    assert x.dtype == system.x.to_numpy().dtype and x.shape == (15, 3)
+    np.testing.assert_array_equal(x, system.x.to_numpy())
+    out = np.zeros_like(x)
+    assert system.read_positions(out) is out and np.array_equal(out, x)
+    moved = x + np.arange(45, dtype=np.float64).reshape(15, 3) * 1e-3
+    system.write_positions(moved)
+    np.testing.assert_array_equal(system.x.to_numpy(), moved.astype(x.dtype))
+    np.testing.assert_array_equal(system.read_positions(), moved.astype(x.dtype))
+    with pytest.raises(ValueError, match="15 x 3"):
+        system.write_positions(np.zeros((14, 3)))
+
+
 def test_simulations_coexist():
     a = sandbox.Simulation(cloth(pins=["top_edge"]), integrator="verlet")
     b = sandbox.Simulation(cloth(pins=["top_edge"]), integrator="rk4")

@@ -352,8 +352,8 @@ def test_mesh_update_is_one_kernel_that_matches_the_state():
     renderer = SceneRenderer(sim)
     sim.step(60)
     launches = []
-    kernel = renderer._update
-    renderer._update = lambda *args: launches.append(1) or kernel(*args)
+    kernel = renderer._launch_update  # (the _update kernel, launched through sandbox.kernels.Launch)
+    renderer._launch_update = lambda *args: launches.append(1) or kernel(*args)
     renderer.update()
     assert len(launches) == 1
     x = sim.positions()

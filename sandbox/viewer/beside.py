@@ -9,10 +9,14 @@ after the other, and the step's 1.5 s compile comes before the first frame). Wit
 Taichi, it builds a picture of the same scene (its particles, springs and obstacles:
 no integrator, constraints or forces), opens the off-screen window while the parent
 builds and compiles its simulation, then draws each state the parent sends
-(positions, time, torn springs) into a frame of memory the two share. The parent,
-idle while the child draws, writes the caption on each frame and hands it to the
-:class:`~sandbox.viewer.video.ViewerVideo`'s writer thread and encoder as ever; up to
-:data:`FRAMES` frames are in flight (drawn, being drawn, or being encoded).
+(positions, time, torn springs) into a slot of memory the two share, as 8-bit pixels in
+GGUI's order. The parent, idle while the child draws, turns each picture upright into a
+frame of the :class:`~sandbox.viewer.video.ViewerVideo`'s writer, writes the caption on
+it and hands it to the writer thread and encoder as ever. The transpose is the parent's
+so that it leaves the child, whose drawing sets the pace (the cape at 1280x720 on the
+2-core VM: the whole command 4.09 s against 4.33 with the child turning frames
+upright). :data:`FRAMES` slots are in flight (sent, being drawn, or drawn and not yet
+taken in), besides the writer's frames.
 
 What the video guarantees holds: its output was checked when it was made, before
 anything is simulated; an interrupted or failed render leaves no file (the child
@@ -37,11 +41,11 @@ import warnings
 
 import numpy as np
 
-from .video import _IMGUI_INI, _remove_imgui_ini
+from .video import _IMGUI_INI, _remove_imgui_ini, bytes_into, upright_into
 
 __all__ = ["RenderProcess", "beside", "FRAMES"]
 
-#: frames in flight between the simulation, the child that draws them and the encoder
+#: pictures in flight between the simulation and the child that draws them
 FRAMES = 4
 #: seconds the parent waits for the child's last frames and its exit
 CLOSE_TIMEOUT = 60.0
@@ -85,7 +89,7 @@ class _Mirror:
         self.simulation = simulation
 
 
-def _serve(connection, parents_end, video, scene, precision, frames) -> None:
+def _serve(connection, parents_end, video, scene, precision, slots) -> None:
     """The child: a picture of the scene, the window, and one drawing for each state that comes."""
     parents_end.close()  # (inherited): the pipe ends, and the child stops, when the parent is gone
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
@@ -121,11 +125,11 @@ def _serve(connection, parents_end, video, scene, precision, frames) -> None:
                 _, partial, encoder = message
                 continue
             _, slot, x, t, alive = message
-            system.x.from_numpy(x)
+            system.write_positions(x)
             system.time = t
             if alive is not None:
                 system.spring_alive.from_numpy(alive)
-            video.draw_into(mirror, frames[slot])
+            bytes_into(video.draw(mirror), slots[slot])
             send("drawn", slot)
     except BaseException as exc:
         try:
@@ -168,22 +172,25 @@ class RenderProcess:
         self.video = video
         w, h = video.size
         size = h * w * 4
-        # shared with the child (an anonymous shared mapping survives the fork): the frames it draws
+        # shared with the child (an anonymous shared mapping survives the fork): the pictures it draws,
+        # in GGUI's order (see sandbox.viewer.video.frame_into)
         self._memory = mmap.mmap(-1, FRAMES * size)
-        self._frames = [np.frombuffer(self._memory, np.uint8, size, k * size).reshape(h, w, 4)
-                        for k in range(FRAMES)]
-        self._slot = {id(frame): k for k, frame in enumerate(self._frames)}
+        self._slots = [np.frombuffer(self._memory, np.uint8, size, k * size).reshape(w, h, 4)
+                       for k in range(FRAMES)]
+        self._free = list(range(FRAMES))
         context = multiprocessing.get_context("fork")
         for stream in (sys.stdout, sys.stderr):  # (or the child would write out a copy of what is pending)
             stream.flush()
         self._connection, theirs = context.Pipe()
         self._process = context.Process(target=_serve, name="cloth-sandbox render", daemon=True,
-                                        args=(theirs, self._connection, video, scene, precision, self._frames))
+                                        args=(theirs, self._connection, video, scene, precision, self._slots))
         self._process.start()
         theirs.close()
-        #: frames sent to the child, with their caption, in order
+        #: slots sent to the child, with their frame's caption, in order
         self._drawing: collections.deque = collections.deque()
         self._opened = self._closed = self._child_done = False
+        #: the positions sent with each frame (the message is a copy: one array serves every frame)
+        self._positions: np.ndarray | None = None
         self._error: BaseException | None = None
 
     @property
@@ -203,7 +210,7 @@ class RenderProcess:
         video = self.video
         if not video.quiet:
             print("compiling kernels…", file=sys.stderr, flush=True)
-        video.open_output(self._frames)  # the encoder is this process's (started after the fork)
+        video.open_output()  # the encoder is this process's (started after the fork)
         self._opened = True
         if video._temp is not None:
             self._send("output", str(video._temp), video._encoder.proc.pid)
@@ -212,12 +219,14 @@ class RenderProcess:
         return True
 
     def show(self, runner) -> None:
-        frame = self._free_frame()
+        slot = self._free_slot()
         sim = runner.simulation
         system = sim.system
+        if self._positions is None:
+            self._positions = np.empty((system.n, 3), system.numpy_dtype)
         alive = system.spring_alive.to_numpy() if getattr(system, "tearing", False) else None
-        self._drawing.append((frame, self.video.caption_lines(sim)))  # (first: a signal may come at any line)
-        self._send("frame", self._slot[id(frame)], system.x.to_numpy(), float(system.time), alive)
+        self._drawing.append((slot, self.video.caption_lines(sim)))  # (first: a signal may come at any line)
+        self._send("frame", slot, system.read_positions(self._positions), float(system.time), alive)
 
     def diverged(self, runner, error) -> bool:
         return False
@@ -252,19 +261,15 @@ class RenderProcess:
 
     # -- frames and messages ----------------------------------------------------------
 
-    def _free_frame(self) -> np.ndarray:
-        """A frame for the child to draw into, taking in the frames it has drawn meanwhile."""
-        video = self.video
+    def _free_slot(self) -> int:
+        """A slot for the child to draw into, taking in the pictures it has drawn meanwhile."""
         while True:
             while self._drawing and self._connection.poll():
                 self._receive()
             self._raise()
-            frame = video.buffer(block=False)
-            if frame is not None:
-                return frame
-            if not self._drawing:
-                return video.buffer()  # every frame is with the encoder: wait for one
-            self._receive()
+            if self._free:
+                return self._free.pop()
+            self._receive()  # every slot is with the child: wait for its next picture
 
     def _send(self, *message) -> None:
         try:
@@ -291,8 +296,13 @@ class RenderProcess:
         if kind == "drawn":
             if not self._drawing:  # a frame abandoned by close()
                 return
-            frame, lines = self._drawing.popleft()
-            assert self._slot[id(frame)] == message[1], "frames come back in order"
+            slot, lines = self._drawing.popleft()
+            assert slot == message[1], "pictures come back in order"
+            try:
+                frame = self.video.buffer()  # (waits while the writer's frames are all in flight)
+                upright_into(self._slots[slot], frame)
+            finally:
+                self._free.append(slot)
             self.video.caption_into(frame, lines)
             self.video.submit(frame)
         elif kind == "error":

@@ -14,6 +14,7 @@ import numpy as np
 import taichi as ti
 
 from ..build import STRUCTURAL
+from ..kernels import Launch
 from .shapes import obstacle_mesh
 from .trail import trail_of
 
@@ -156,6 +157,8 @@ class SceneRenderer:
         self.n_pinned = 0
         self._build_mesh(size)
         self._upload_all()
+        self._pinned_count = np.zeros(1, np.int32)
+        self._launch_update = Launch(self, "_update")
         #: the scene's trail: key, the recent path of chosen particles (sandbox/viewer/trail.py)
         self.trail = trail_of(simulation)
 
@@ -268,9 +271,11 @@ class SceneRenderer:
     # -- the per-frame kernel -----------------------------------------------------------
 
     @ti.kernel
-    def _update(self, x: ti.template(), inv_mass: ti.template(),
-                poses: ti.types.ndarray(dtype=ti.f32, ndim=2)) -> ti.i32:
-        # one launch a frame; each top-level loop sees the previous one's writes
+    def _update(self, poses: ti.types.ndarray(), pinned: ti.types.ndarray()):
+        # one launch a frame (through sandbox.kernels.Launch: the system's fields are compile-time
+        # constants, the count of pinned particles comes back in ``pinned``); each top-level loop
+        # sees the previous one's writes
+        x, inv_mass = ti.static(self.simulation.system.x, self.simulation.system.inv_mass)
         self.centre_field[None] = ti.Vector.zero(ti.f32, 3)
         ti.loop_config(serialize=self.serial)
         for p in range(self.n):  # a range-for: loop_config has no effect on a struct-for
@@ -313,7 +318,7 @@ class SceneRenderer:
         for p in range(self.n):
             if inv_mass[p] == 0:
                 self.pinned[ti.atomic_add(count, 1)] = self.pos[p]
-        return count
+        pinned[0] = count
 
     @ti.func
     def _torn(self, first):
@@ -327,10 +332,10 @@ class SceneRenderer:
 
     def update(self) -> None:
         """Read the simulation's current state into the draw fields (one kernel launch)."""
-        system = self.simulation.system
         for k in self._moving:
-            self._set_pose(k, system.time)
-        self.n_pinned = int(self._update(system.x, system.inv_mass, self.poses))
+            self._set_pose(k, self.simulation.system.time)
+        self._launch_update(self.poses, self._pinned_count)
+        self.n_pinned = int(self._pinned_count[0])
         if self.trail is not None:
             self.trail.update()
 

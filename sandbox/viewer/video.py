@@ -7,8 +7,9 @@ drawn into it, and the writer thread hands it to ffmpeg or a PNG file
 (:mod:`sandbox.viewer.encode`: output checks, the writer thread, the encoder and
 the progress bar). ``cloth-sandbox render`` splits this between two processes
 (:mod:`sandbox.viewer.beside`): one draws (:meth:`ViewerVideo.open_window`,
-:meth:`ViewerVideo.draw_into`), the other simulates, writes the caption and
-encodes (:meth:`ViewerVideo.open_output`, :meth:`ViewerVideo.caption_into`,
+:meth:`ViewerVideo.draw`, :func:`bytes_into`), the other simulates, turns each
+picture upright (:func:`upright_into`), writes the caption and encodes
+(:meth:`ViewerVideo.open_output`, :meth:`ViewerVideo.caption_into`,
 :meth:`ViewerVideo.submit`). The output is checked when the backend is made, before
 anything is simulated. The video is encoded into a hidden partial file beside
 the output and renamed onto it when the last frame is in: an interrupt or a
@@ -33,7 +34,7 @@ from .render import BACKGROUND, DrawOptions, SceneRenderer, StageClock, image_in
 
 # (OutputError, Progress and the output checks are imported from here by the CLI, the lectures and the tests)
 __all__ = ["ViewerVideo", "ViewerNull", "OutputError", "Progress", "image_from_buffer", "image_into", "frame_into",
-           "check_output", "check_frames_dir", "remove_stale_partials"]
+           "bytes_into", "upright_into", "check_output", "check_frames_dir", "remove_stale_partials"]
 
 
 def image_from_buffer(buffer: np.ndarray) -> np.ndarray:
@@ -47,12 +48,23 @@ def frame_into(buffer: np.ndarray, scratch: np.ndarray, out: np.ndarray) -> np.n
 
     GGUI's values are 8-bit steps k / 255 (it divides its 8-bit pixels by 255), for which
     floor(255.99 v) is k exactly. So: one multiply into 8 bits in GGUI's own order (column-major,
-    bottom-up; into ``scratch``, ``width x height x 4``), then the transpose and flip as whole 32-bit
-    pixels. Both are vectorised numpy loops: 1.7 ms a 1280x720 frame on the 2-core VM under load,
-    against 12-20 ms for a Taichi kernel converting and transposing channel by channel.
+    bottom-up; into ``scratch``, ``width x height x 4``: :func:`bytes_into`), then the transpose and
+    flip as whole 32-bit pixels (:func:`upright_into`). Both are vectorised numpy loops: 1.7 ms a
+    1280x720 frame on the 2-core VM under load, against 12-20 ms for a Taichi kernel converting and
+    transposing channel by channel.
     """
-    np.multiply(buffer, 255.99, out=scratch, casting="unsafe")
-    np.copyto(out.view(np.uint32)[..., 0], scratch.view(np.uint32)[..., 0].T[::-1])
+    return upright_into(bytes_into(buffer, scratch), out)
+
+
+def bytes_into(buffer: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """GGUI's float read-back (``width x height x 4``) as 8-bit pixels in ``out``, still in GGUI's order."""
+    np.multiply(buffer, 255.99, out=out, casting="unsafe")
+    return out
+
+
+def upright_into(pixels: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """8-bit pixels in GGUI's order (:func:`bytes_into`) as the ``height x width x 4`` frame ``out``."""
+    np.copyto(out.view(np.uint32)[..., 0], pixels.view(np.uint32)[..., 0].T[::-1])
     return out
 
 
@@ -161,7 +173,7 @@ class ViewerVideo:
         self.progress.restart()  # the speed and time left are of the frames to come
 
     def open_window(self, runner) -> None:
-        """The off-screen window and what draws ``runner.simulation`` into it (no output: see :meth:`draw_into`)."""
+        """The off-screen window and what draws ``runner.simulation`` into it (no output: see :meth:`draw`)."""
         import taichi as ti
 
         sim = runner.simulation
@@ -249,10 +261,6 @@ class ViewerVideo:
         self.frames_rendered += 1
         self.progress.update(self.frames_rendered)
 
-    def draw_into(self, runner, frame: np.ndarray) -> None:
-        """The current state as the picture of ``frame`` (``height x width x 4`` uint8), without the caption."""
-        frame_into(self._draw(runner), self._scratch, frame)
-
     def caption_into(self, frame: np.ndarray, lines: list[str]) -> None:
         """Draw ``lines`` (:meth:`caption_lines`) into ``frame`` (none if the video has no caption)."""
         if lines:
@@ -272,7 +280,7 @@ class ViewerVideo:
     def render(self, runner, out: np.ndarray | None = None) -> np.ndarray:
         """The current frame as ``height x width x 3`` uint8 (a view of a ``height x width x 4`` frame,
         ``out`` if given, whose last byte is padding)."""
-        buffer = self._draw(runner)
+        buffer = self.draw(runner)
         if out is None:
             out = np.empty((self.size[1], self.size[0], 4), np.uint8)
         frame_into(buffer, self._scratch, out)
@@ -283,8 +291,9 @@ class ViewerVideo:
             self.clock.lap("caption")
         return out[..., :3]
 
-    def _draw(self, runner) -> np.ndarray:
-        """Draw the current state; GGUI's float read-back (``width x height x 4``, a new array)."""
+    def draw(self, runner) -> np.ndarray:
+        """Draw the current state, without the caption; GGUI's float read-back (``width x height x 4``,
+        a new array: see :func:`frame_into`)."""
         clock = self.clock
         self.renderer.update()
         followed = self.renderer.followed()
