@@ -99,6 +99,9 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--frames", type=Path, metavar="DIR", help="write PNG frames to DIR instead of a video")
     render.add_argument("--overwrite", action="store_true",
                         help="with --frames: use DIR even if it is not empty (its old frame_*.png are removed)")
+    render.add_argument("--render-processes", type=positive_arg(int, most=16), metavar="N",
+                        help="processes that draw the frames (default: 2 for frames of 640x360 or more on 4 or more "
+                             "CPUs, else 1)")
     render.add_argument("--follow-symlinks", action="store_true",
                         help="write to the target of an output (or --frames DIR) that is a symbolic link")
     render.add_argument("more_scenes", nargs="*", type=Path, metavar="SCENE ...",
@@ -184,7 +187,7 @@ def _render(args) -> int:
     args.kept = video.kept  # what an unfinished render leaves behind, for main's message
     # the picture in a process of its own, started first: it opens the window and the encoder while
     # this one builds and compiles the simulation (sandbox/viewer/beside.py)
-    backend = beside(video, scene, args.precision)
+    backend = beside(video, scene, args.precision, args.render_processes)
     try:
         sim = _simulation(args, scene)
     except BaseException:

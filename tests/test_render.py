@@ -133,8 +133,11 @@ def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
     from sandbox.viewer.beside import beside
 
     args = ["--duration", "0.4", "--fps", "10", "--size", "160x96", "--quiet"]
-    beside_out, inline_out = tmp_path / "beside.mp4", tmp_path / "inline.mp4"
+    beside_out, inline_out, two_out = tmp_path / "beside.mp4", tmp_path / "inline.mp4", tmp_path / "two.mp4"
     result = _cli("render", CAPE, "-o", beside_out, *args)
+    assert result.returncode == 0, result.stderr
+    # two children, each drawing every other frame while it follows every state (the camera rides along)
+    result = _cli("render", CAPE, "-o", two_out, "--render-processes", "2", *args)
     assert result.returncode == 0, result.stderr
     assert not Path("imgui.ini").exists()  # the child's window leaves none in the current folder
     sandbox.init("cpu")
@@ -144,7 +147,8 @@ def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
     assert ours.shape == theirs.shape == (4, 96, 160, 3)
     assert np.ptp(ours.astype(int), axis=0).max() > 30  # the cape moves: the frames differ
     assert np.array_equal(ours, theirs)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["beside.mp4", "inline.mp4"]
+    assert np.array_equal(iio.imread(two_out), theirs)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["beside.mp4", "inline.mp4", "two.mp4"]
 
 
 def test_a_render_whose_process_is_killed_leaves_no_file(scene, tmp_path):
@@ -364,10 +368,11 @@ def test_mesh_update_is_one_kernel_that_matches_the_state():
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     np.testing.assert_allclose(renderer.normal.to_numpy(), normal, atol=1e-5)
     corners = renderer.mesh_pos.to_numpy()
-    first = renderer.n_obstacle_corners
+    first = renderer.first_cloth_corner
     np.testing.assert_allclose(corners[first:], x[renderer.triangle_indices], atol=1e-6)
     lo, hi = scene_bounds(sim)
     extent = float(np.linalg.norm(hi - lo))
+    corners = corners[renderer.n_grid_corners:]  # (the ground grid's quads come first: see the next test)
     for obstacle in sim.obstacles:
         points, _, triangles = obstacle_mesh(obstacle, extent)
         pose = obstacle.pose_at(sim.time)
@@ -378,6 +383,43 @@ def test_mesh_update_is_one_kernel_that_matches_the_state():
     assert sim.obstacles[0].moving and sim.time > 0.1
     assert renderer.n_pinned == 2
     np.testing.assert_allclose(renderer.pinned.to_numpy()[:2], x[[0, 5]], atol=1e-6)
+
+
+def test_ground_grid_lines_are_quads_a_pixel_wide_on_screen_above_the_plane():
+    # the grid is thin quads in the triangle soup (a GGUI lines draw costs lavapipe a compute pass),
+    # each facing the eye: projected, its two corners at either end lie a pixel apart
+    import sandbox
+    from sandbox.viewer.camera import OrbitCamera
+    from sandbox.viewer.render import GRID_PX, SceneRenderer, scene_bounds
+
+    sim = sandbox.Simulation({"dt": 2e-3, "bodies": [{"type": "cloth", "resolution": [6, 5]}],
+                              "obstacles": [{"type": "plane", "point": [0.0, -1.5, 0.0], "normal": [0.0, 1.0, 0.0]}]})
+    renderer = SceneRenderer(sim)
+    camera = OrbitCamera.framing(*scene_bounds(sim))
+    w, h = 320, 180
+    renderer.update()
+    renderer.place_grid(camera, h)
+    quads = renderer.mesh_pos.to_numpy()[:renderer.n_grid_corners].reshape(-1, 6, 3)
+    ends = renderer.grid.to_numpy()[:renderer.n_grid].reshape(-1, 2, 3)
+    assert len(quads) == len(ends) > 10
+    assert (quads[..., 1] >= ends[0, 0, 1] - 1e-6).all()  # nothing below the lifted lines: the plane hides none
+    forward = camera.basis()[0]
+    eye = camera.target - camera.distance * forward
+    widths = []
+    for quad, (a, b) in zip(quads, ends):
+        for p, q, end in ((quad[0], quad[1], a), (quad[2], quad[5], b)):  # the corners at a, at b (two triangles)
+            if (end - eye) @ forward < 0.1 * camera.distance:
+                continue  # (cut off near the eye)
+            np.testing.assert_allclose(((p + q) / 2)[[0, 2]], end[[0, 2]], atol=1e-4)  # centred on the line
+            (u0, v0), (u1, v1) = camera.project(p, w, h), camera.project(q, w, h)
+            if 0 <= u0 <= w and 0 <= v0 <= h:  # (in view: off it, the quad's width only grows by the angle)
+                widths.append(np.hypot(u1 - u0, v1 - v0))
+    assert len(widths) > 10
+    assert 0.9 * GRID_PX < np.median(widths) < 1.1 * GRID_PX and max(widths) < 1.5 * GRID_PX, widths
+    moved = renderer.mesh_pos.to_numpy()
+    camera.orbit(0.4, 0.1)
+    renderer.place_grid(camera, h)  # a new view, new quads
+    assert not np.allclose(renderer.mesh_pos.to_numpy()[:renderer.n_grid_corners], moved[:renderer.n_grid_corners])
 
 
 # -- where the output may go (issue 12) ---------------------------------------------------

@@ -131,7 +131,7 @@ def test_the_mesh_splits_where_the_cloth_tore(torn):
     sim, _ = torn
     renderer = SceneRenderer(sim)
     renderer.update()
-    corners = renderer.mesh_pos.to_numpy()[renderer.n_obstacle_corners:].reshape(-1, 3, 3)
+    corners = renderer.mesh_pos.to_numpy()[renderer.first_cloth_corner:].reshape(-1, 3, 3)
     collapsed = np.all(corners == corners[:, :1], axis=(1, 2))
     # a triangle is drawn exactly when all three of its edges' springs hold
     edges = renderer.edge_springs.to_numpy().reshape(-1, 3)
@@ -336,7 +336,7 @@ def test_a_constraint_breaks_its_springs_and_the_mesh_splits_there():
     # and the drawn mesh drops exactly the triangles with a broken edge
     renderer = SceneRenderer(sim)
     renderer.update()
-    corners = renderer.mesh_pos.to_numpy()[renderer.n_obstacle_corners:].reshape(-1, 3, 3)
+    corners = renderer.mesh_pos.to_numpy()[renderer.first_cloth_corner:].reshape(-1, 3, 3)
     collapsed = np.all(corners == corners[:, :1], axis=(1, 2))
     edges = renderer.edge_springs.to_numpy().reshape(-1, 3)
     torn_edge = np.isin(edges, across).any(axis=1)

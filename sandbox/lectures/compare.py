@@ -121,7 +121,7 @@ class CompareGrid:
         self.scene.set_camera(self.ti_camera)
         renderer = self.renderers[k]
         renderer.update()
-        renderer.draw(self.scene, DrawOptions(), self.camera)
+        renderer.draw(self.scene, DrawOptions(), self.camera, height_px=h)
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         return image_into(self.window.get_image_buffer_as_numpy(), np.empty((h, w, 3), np.uint8))

@@ -1,37 +1,46 @@
-"""The headless export's picture drawn in a process of its own, beside the simulation.
+"""The headless export's picture drawn in processes of their own, beside the simulation.
 
 Taichi's kernels, its compiler and GGUI's render and read-back each hold Python's
 lock while they run, so in one process the simulation, the compile of its step and
 the picture take turns on one core while the other waits (``cloth-sandbox render``
 of the cape on the 2-core VM: a frame is 57 ms of GGUI and 6 of simulation, one
 after the other, and the step's 1.5 s compile comes before the first frame). With a
-:class:`RenderProcess` a child process draws instead: forked before the parent starts
-Taichi, it builds a picture of the same scene (its particles, springs and obstacles:
-no integrator, constraints or forces), opens the off-screen window while the parent
-builds and compiles its simulation, then draws each state the parent sends
-(positions, time, torn springs) into a slot of memory the two share, as 8-bit pixels in
-GGUI's order. The parent, idle while the child draws, turns each picture upright into a
-frame of the :class:`~sandbox.viewer.video.ViewerVideo`'s writer, writes the caption on
-it and hands it to the writer thread and encoder as ever. The transpose is the parent's
-so that it leaves the child, whose drawing sets the pace (the cape at 1280x720 on the
-2-core VM: the whole command 4.09 s against 4.33 with the child turning frames
-upright). :data:`FRAMES` slots are in flight (sent, being drawn, or drawn and not yet
-taken in), besides the writer's frames.
+:class:`RenderProcess` child processes draw instead: forked before the parent starts
+Taichi, each builds a picture of the same scene (its particles, springs and obstacles:
+no integrator, constraints or forces), opens an off-screen window while the parent
+builds and compiles its simulation, then draws the states the parent sends it
+(positions, time, torn springs) into slots of memory they share, as 8-bit pixels in
+GGUI's order. Each child sees every state, and draws those the parent gives it: what goes
+on from frame to frame (a following camera, a trail) is the same in each. The parent, idle while the children draw, turns each picture upright into
+a frame of the :class:`~sandbox.viewer.video.ViewerVideo`'s writer, writes the caption on
+it and hands the frames, in order, to the writer thread and encoder as ever.
+
+Drawing sets the pace, so it may be spread: with two children each draws every other
+frame, and one's Python work and read-back run while the other's renderer takes the
+cores. Two bare GGUI loops on the 2-core VM draw 180 frames of the cape in 2.3 s, one
+in 2.9; but there the parent and ffmpeg already take what one child leaves, and two
+children made the whole command 1 % faster at best and 2 % slower when the VM was slow.
+So :func:`render_processes` chooses two only where there are four CPUs or more (not
+measured: no such machine was at hand), and ``--render-processes`` chooses. The
+transpose is the parent's so that it leaves the children (the whole command 4.09 s
+against 4.33 with the child turning frames upright). :data:`FRAMES` slots a child are in
+flight (sent, being drawn, or drawn and waiting for the frames before them), besides the
+writer's frames.
 
 What the video guarantees holds: its output was checked when it was made, before
-anything is simulated; an interrupted or failed render leaves no file (the child
-removes the partial file itself if the parent is killed); errors keep their type,
-raised by the next frame or by ``close``. The child ignores the terminal's signals:
-the parent, which gets them, tells it to stop, and it stops by itself when the
+anything is simulated; an interrupted or failed render leaves no file (the children
+remove the partial file themselves if the parent is killed); errors keep their type,
+raised by the next frame or by ``close``. The children ignore the terminal's signals:
+the parent, which gets them, tells them to stop, and each stops by itself when the
 parent is gone. Used where ``fork`` is available and Taichi is not yet started in
 the process (the command line); otherwise :func:`beside` returns the video itself.
 """
 
 from __future__ import annotations
 
-import collections
 import mmap
 import multiprocessing
+import multiprocessing.connection
 import os
 import signal
 import sys
@@ -43,21 +52,36 @@ import numpy as np
 
 from .video import _IMGUI_INI, _remove_imgui_ini, bytes_into, upright_into
 
-__all__ = ["RenderProcess", "beside", "FRAMES"]
+__all__ = ["RenderProcess", "beside", "render_processes", "FRAMES"]
 
-#: pictures in flight between the simulation and the child that draws them
+#: pictures in flight between the simulation and each child that draws them
 FRAMES = 4
-#: seconds the parent waits for the child's last frames and its exit
+#: seconds the parent waits for the children's last frames and their exit
 CLOSE_TIMEOUT = 60.0
+#: children :func:`render_processes` chooses where drawing is spread, and when: frames of at least
+#: this many pixels (and :data:`FRAMES` frames a child), where drawing takes longer than a child's
+#: start (about 0.3 s of CPU), with at least this many CPUs (on two, the parent and ffmpeg take what
+#: one child leaves: see the module's docstring)
+SPREAD_PROCESSES, SPREAD_PIXELS, SPREAD_CPUS = 2, 640 * 360, 4
 
 
-def beside(video, scene, precision: str = "f32"):
-    """``video`` drawn by a :class:`RenderProcess` where one can start; else ``video`` itself."""
+def render_processes(size: tuple[int, int], frames: int) -> int:
+    """How many children draw ``frames`` frames of ``size`` (width, height): one, or
+    :data:`SPREAD_PROCESSES` for large, many frames on a machine with the CPUs for them."""
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    spread = (size[0] * size[1] >= SPREAD_PIXELS and frames >= FRAMES * SPREAD_PROCESSES
+              and cpus >= SPREAD_CPUS)
+    return SPREAD_PROCESSES if spread else 1
+
+
+def beside(video, scene, precision: str = "f32", processes: int | None = None):
+    """``video`` drawn by a :class:`RenderProcess` (``processes`` children, else
+    :func:`render_processes`) where one can start; else ``video`` itself."""
     from .. import runtime
 
     if runtime.current() is not None or "fork" not in multiprocessing.get_all_start_methods():
         return video
-    return RenderProcess(video, scene, precision)
+    return RenderProcess(video, scene, precision, processes)
 
 
 class _Picture:
@@ -89,9 +113,10 @@ class _Mirror:
         self.simulation = simulation
 
 
-def _serve(connection, parents_end, video, scene, precision, slots) -> None:
-    """The child: a picture of the scene, the window, and one drawing for each state that comes."""
-    parents_end.close()  # (inherited): the pipe ends, and the child stops, when the parent is gone
+def _serve(connection, parents_ends, video, scene, precision, slots) -> None:
+    """A child: a picture of the scene, the window, and one drawing for each state that comes."""
+    for end in parents_ends:  # (inherited): a pipe ends, and its child stops, when the parent is gone
+        end.close()
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, signal.SIG_IGN)  # the parent gets these and says what to do
     warnings.simplefilter("ignore")  # the parent's simulation says what there is to say about the scene
@@ -108,6 +133,7 @@ def _serve(connection, parents_end, video, scene, precision, slots) -> None:
         picture = _Picture(scene, precision)
         system, mirror = picture.system, _Mirror(picture)
         video.open_window(mirror)
+        send("ready")
         while True:
             try:
                 message = connection.recv()
@@ -124,13 +150,16 @@ def _serve(connection, parents_end, video, scene, precision, slots) -> None:
             if message[0] == "output":
                 _, partial, encoder = message
                 continue
-            _, slot, x, t, alive = message
+            _, number, slot, x, t, alive = message  # ("frame", ...): slot -1, another child draws it
             system.write_positions(x)
             system.time = t
             if alive is not None:
                 system.spring_alive.from_numpy(alive)
+            if slot < 0:
+                video.follow(mirror)
+                continue
             bytes_into(video.draw(mirror), slots[slot])
-            send("drawn", slot)
+            send("drawn", number, slot)
     except BaseException as exc:
         try:
             send("error", exc, traceback.format_exc())
@@ -156,8 +185,19 @@ def _wait_gone(pid: int | None, timeout: float) -> None:
         time.sleep(0.05)
 
 
+class _Child:
+    """A render process and the parent's end of its pipe."""
+
+    def __init__(self, connection, process):
+        self.connection, self.process = connection, process
+        #: it has opened its window; it has said it is closed (or has gone)
+        self.ready = self.done = False
+        #: frames sent to it and not yet drawn
+        self.in_flight = 0
+
+
 class RenderProcess:
-    """A :class:`~sandbox.viewer.video.ViewerVideo` whose frames a child process draws.
+    """A :class:`~sandbox.viewer.video.ViewerVideo` whose frames child processes draw.
 
     Make it before the parent's simulation is built (that is the time it saves); then use
     it as the runner's backend. ``size``, ``frames_written`` and ``kept()`` are the video's.
@@ -166,29 +206,41 @@ class RenderProcess:
         video: the (unopened) video; its output has been checked.
         scene: the scene the parent simulates.
         precision: the parent's simulation's.
+        processes: how many children draw (default :func:`render_processes` of the video's size
+            and frames).
     """
 
-    def __init__(self, video, scene, precision: str = "f32"):
+    def __init__(self, video, scene, precision: str = "f32", processes: int | None = None):
         self.video = video
         w, h = video.size
+        n = processes if processes is not None else render_processes(video.size, video.progress.total)
+        if n < 1:
+            raise ValueError(f"at least one render process, not {n}")
         size = h * w * 4
-        # shared with the child (an anonymous shared mapping survives the fork): the pictures it draws,
-        # in GGUI's order (see sandbox.viewer.video.frame_into)
-        self._memory = mmap.mmap(-1, FRAMES * size)
+        # shared with the children (an anonymous shared mapping survives the fork): the pictures they
+        # draw, in GGUI's order (see sandbox.viewer.video.frame_into)
+        self._memory = mmap.mmap(-1, n * FRAMES * size)
         self._slots = [np.frombuffer(self._memory, np.uint8, size, k * size).reshape(w, h, 4)
-                       for k in range(FRAMES)]
-        self._free = list(range(FRAMES))
+                       for k in range(n * FRAMES)]
+        self._free = list(range(n * FRAMES))[::-1]
         context = multiprocessing.get_context("fork")
-        for stream in (sys.stdout, sys.stderr):  # (or the child would write out a copy of what is pending)
+        for stream in (sys.stdout, sys.stderr):  # (or a child would write out a copy of what is pending)
             stream.flush()
-        self._connection, theirs = context.Pipe()
-        self._process = context.Process(target=_serve, name="cloth-sandbox render", daemon=True,
-                                        args=(theirs, self._connection, video, scene, precision, self._slots))
-        self._process.start()
-        theirs.close()
-        #: slots sent to the child, with their frame's caption, in order
-        self._drawing: collections.deque = collections.deque()
-        self._opened = self._closed = self._child_done = False
+        self._children: list[_Child] = []
+        for k in range(n):
+            ours, theirs = context.Pipe()
+            ends = [child.connection for child in self._children] + [ours]
+            process = context.Process(target=_serve, name=f"cloth-sandbox render {k + 1}", daemon=True,
+                                      args=(theirs, ends, video, scene, precision, self._slots))
+            process.start()
+            theirs.close()
+            self._children.append(_Child(ours, process))
+        #: frames sent and not yet handed to the writer, by number: (slot, caption, child)
+        self._sent: dict[int, tuple] = {}
+        #: the slots of frames drawn before some frame sent earlier, by number
+        self._drawn: dict[int, int] = {}
+        self._next = self._due = 0  # the number of the next frame to send, and to hand to the writer
+        self._opened = self._closed = False
         #: the positions sent with each frame (the message is a copy: one array serves every frame)
         self._positions: np.ndarray | None = None
         self._error: BaseException | None = None
@@ -196,6 +248,11 @@ class RenderProcess:
     @property
     def size(self):
         return self.video.size
+
+    @property
+    def processes(self) -> int:
+        """How many children draw."""
+        return len(self._children)
 
     @property
     def frames_written(self) -> int:
@@ -213,20 +270,27 @@ class RenderProcess:
         video.open_output()  # the encoder is this process's (started after the fork)
         self._opened = True
         if video._temp is not None:
-            self._send("output", str(video._temp), video._encoder.proc.pid)
+            for child in self._children:
+                self._send(child, "output", str(video._temp), video._encoder.proc.pid)
 
     def is_open(self) -> bool:
         return True
 
     def show(self, runner) -> None:
         slot = self._free_slot()
+        child = self._pick()
         sim = runner.simulation
         system = sim.system
         if self._positions is None:
             self._positions = np.empty((system.n, 3), system.numpy_dtype)
         alive = system.spring_alive.to_numpy() if getattr(system, "tearing", False) else None
-        self._drawing.append((slot, self.video.caption_lines(sim)))  # (first: a signal may come at any line)
-        self._send("frame", slot, system.read_positions(self._positions), float(system.time), alive)
+        number, self._next = self._next, self._next + 1
+        self._sent[number] = (slot, self.video.caption_lines(sim), child)  # (first: a signal may come at any line)
+        child.in_flight += 1
+        x, t = system.read_positions(self._positions), float(system.time)
+        for other in self._children:  # every child sees every state (see ViewerVideo.follow); one draws it
+            if not other.done:
+                self._send(other, "frame", number, slot if other is child else -1, x, t, alive)
 
     def diverged(self, runner, error) -> bool:
         return False
@@ -237,22 +301,24 @@ class RenderProcess:
             return
         self._closed = True
         try:
-            while completed and self._drawing and self._error is None:  # the last frames
-                if not self._connection.poll(CLOSE_TIMEOUT):
-                    self._error = RuntimeError(f"the render process drew nothing for {CLOSE_TIMEOUT:g} s")
+            while completed and self._sent and self._error is None:  # the last frames
+                if not self._take_in(CLOSE_TIMEOUT):
+                    self._error = RuntimeError(f"the render processes drew nothing for {CLOSE_TIMEOUT:g} s")
                     break
-                self._receive()
         except BaseException as exc:
             self._error = self._error or exc
-        self._drawing.clear()  # (abandoned: what the child still draws is dropped)
-        self._send("close")
-        while not self._child_done and self._connection.poll(CLOSE_TIMEOUT):
-            self._receive()
-        self._process.join(CLOSE_TIMEOUT if self._child_done else 1.0)
-        if self._process.is_alive():
-            self._process.kill()
-            self._process.join()
-        self._connection.close()
+        self._sent.clear()  # (abandoned: what the children still draw is dropped)
+        self._drawn.clear()
+        for child in self._children:
+            self._send(child, "close")
+        while any(not child.done for child in self._children) and self._take_in(CLOSE_TIMEOUT):
+            pass
+        for child in self._children:
+            child.process.join(CLOSE_TIMEOUT if child.done else 1.0)
+            if child.process.is_alive():
+                child.process.kill()
+                child.process.join()
+            child.connection.close()
         failed, self._error = self._error, None
         if self._opened:
             self.video.close(runner, completed and failed is None)  # raises the encoder's error
@@ -262,42 +328,80 @@ class RenderProcess:
     # -- frames and messages ----------------------------------------------------------
 
     def _free_slot(self) -> int:
-        """A slot for the child to draw into, taking in the pictures it has drawn meanwhile."""
+        """A slot for a child to draw into, taking in the pictures drawn meanwhile."""
         while True:
-            while self._drawing and self._connection.poll():
-                self._receive()
+            while self._take_in(0.0):
+                pass
             self._raise()
             if self._free:
                 return self._free.pop()
-            self._receive()  # every slot is with the child: wait for its next picture
+            if not self._take_in(None):  # every slot is taken: wait for the next picture
+                raise RuntimeError("the render processes have stopped")
 
-    def _send(self, *message) -> None:
+    def _pick(self) -> _Child:
+        """The child the next frame goes to: of those with their window open, the one with the fewest
+        frames to draw (the first at a tie); the first child while none has."""
+        ready = [child for child in self._children if child.ready and not child.done]
+        return min(ready, key=lambda child: child.in_flight) if ready else self._children[0]
+
+    def _send(self, child: _Child, *message) -> None:
         try:
-            self._connection.send(message)
+            child.connection.send(message)
         except (BrokenPipeError, OSError):  # the child has gone: what it said is in the pipe
             if self._error is None and not self._closed:
-                while not self._child_done and self._connection.poll(CLOSE_TIMEOUT):
-                    self._receive()
-                self._error = self._error or RuntimeError("the render process stopped unexpectedly")
+                while not child.done and child.connection.poll(CLOSE_TIMEOUT):
+                    self._receive(child)
+                self._error = self._error or RuntimeError("a render process stopped unexpectedly")
                 self._raise()
 
-    def _receive(self) -> None:
-        """Take one message from the child (waiting for it)."""
+    def _take_in(self, timeout: float | None) -> bool:
+        """Take the messages the children have sent, waiting up to ``timeout`` s (None: until one comes)
+        for the first; whether there was any."""
+        open_ = [child.connection for child in self._children if not child.done]
+        if not open_:
+            return False
+        waiting = multiprocessing.connection.wait(open_, timeout)
+        for child in self._children:
+            if child.connection in waiting:
+                self._receive(child)
+        return bool(waiting)
+
+    def _receive(self, child: _Child) -> None:
+        """Take one message from ``child`` (waiting for it)."""
         try:
-            message = self._connection.recv()
+            message = child.connection.recv()
         except (EOFError, OSError):
-            self._child_done = True
+            child.done = True
             if self._error is None:
-                self._error = RuntimeError(f"the render process stopped unexpectedly "
-                                           f"(exit status {self._process.exitcode})")
-            self._drawing.clear()
+                self._error = RuntimeError(f"a render process stopped unexpectedly "
+                                           f"(exit status {child.process.exitcode})")
+            self._sent.clear()
             return
         kind = message[0]
         if kind == "drawn":
-            if not self._drawing:  # a frame abandoned by close()
+            child.in_flight -= 1
+            number, slot = message[1], message[2]
+            if number not in self._sent:  # a frame abandoned by close()
                 return
-            slot, lines = self._drawing.popleft()
-            assert slot == message[1], "pictures come back in order"
+            assert self._sent[number][0] == slot, "a picture comes back in the slot it was sent with"
+            self._drawn[number] = slot
+            self._hand_on()
+        elif kind == "ready":
+            child.ready = True
+        elif kind == "error":
+            if self._error is None:
+                self._error = message[1]
+                self._error.__notes__ = [f"in a render process:\n{message[2]}"]
+            self._sent.clear()
+        elif kind == "closed":
+            child.done = True
+
+    def _hand_on(self) -> None:
+        """The drawn frames that are due, upright and captioned, to the writer, in order."""
+        while self._due in self._drawn:
+            slot = self._drawn.pop(self._due)
+            _, lines, _ = self._sent.pop(self._due)
+            self._due += 1
             try:
                 frame = self.video.buffer()  # (waits while the writer's frames are all in flight)
                 upright_into(self._slots[slot], frame)
@@ -305,13 +409,6 @@ class RenderProcess:
                 self._free.append(slot)
             self.video.caption_into(frame, lines)
             self.video.submit(frame)
-        elif kind == "error":
-            if self._error is None:
-                self._error = message[1]
-                self._error.__notes__ = [f"in the render process:\n{message[2]}"]
-            self._drawing.clear()
-        elif kind == "closed":
-            self._child_done = True
 
     def _raise(self) -> None:
         if self._error is not None:

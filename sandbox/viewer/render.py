@@ -3,7 +3,11 @@
 Everything drawn is read from the simulation's Taichi fields by one kernel a
 frame (a float32 copy of the positions, normals from the cloth grid, the
 corners of the cloth and obstacle triangles, the pinned particles gathered
-into a short list), so a frame copies nothing to numpy.
+into a short list), so a frame copies nothing to numpy. The ground's grid is
+thin quads facing the camera in the same triangle soup (another kernel, when the
+view changes), not GGUI lines: a lines draw costs lavapipe a compute pass besides
+the lines, 1.9 ms of a 12 ms frame of the cape at 1280x720 on the 2-core VM, the quads
+1.3 (a thin triangle costs a software rasteriser by its length, whoever draws it).
 """
 
 import time
@@ -40,6 +44,8 @@ AMBIENT = (0.22, 0.22, 0.24)
 #: drawn radii [px of a 720 px high frame, scaled with the frame] (constant on screen, so a lone
 #: particle is visible at any distance, and a thumbnail looks like the full-size video)
 PARTICLE_PX, LOOSE_PARTICLE_PX, PIN_PX, MARKER_PX = 2.5, 8.0, 4.0, 7.0
+#: the ground grid's line width [px of the view, whatever its size: a line stays a line]
+GRID_PX = 1.0
 REFERENCE_HEIGHT_PX = 720
 
 
@@ -159,6 +165,7 @@ class SceneRenderer:
         self._upload_all()
         self._pinned_count = np.zeros(1, np.int32)
         self._launch_update = Launch(self, "_update")
+        self._launch_grid = Launch(self, "_place_grid")
         #: the scene's trail: key, the recent path of chosen particles (sandbox/viewer/trail.py)
         self.trail = trail_of(simulation)
 
@@ -173,10 +180,11 @@ class SceneRenderer:
             colour = GROUND_COLOUR if obstacle.type == "plane" else OBSTACLE_COLOUR
             colours.append(np.tile(np.float32(colour), (len(corners), 1)))
             owner.append(np.full(len(corners), k, np.int32))
-        #: corners of the obstacles at the start of the soup; the cloths' corners follow
-        self.n_obstacle_corners = sum(len(o) for o in owner)
         self._build_grid(extent)
-        self.n_corners = self.n_obstacle_corners + 3 * self.n_triangles
+        #: corners in the soup: the grid's quads first, then the obstacles', then the cloths'
+        self.n_obstacle_corners = sum(len(o) for o in owner)
+        self.first_cloth_corner = self.n_grid_corners + self.n_obstacle_corners
+        self.n_corners = self.first_cloth_corner + 3 * self.n_triangles
         m, c = max(self.n_obstacle_corners, 1), max(self.n_corners, 1)
         self.obstacle_body = ti.Vector.field(3, ti.f32, m)
         self.obstacle_body_normal = ti.Vector.field(3, ti.f32, m)
@@ -191,8 +199,9 @@ class SceneRenderer:
             self._queue(self.obstacle_of, np.concatenate(owner))
         checker, plain = self._cloth_colours()
         if self.n_corners:
-            self._queue(self.mesh_checker, np.concatenate(colours + checker))
-            self._queue(self.mesh_plain, np.concatenate(colours + plain))
+            grid = [np.tile(np.float32(GRID_COLOUR), (self.n_grid_corners, 1))]
+            self._queue(self.mesh_checker, np.concatenate(grid + colours + checker))
+            self._queue(self.mesh_plain, np.concatenate(grid + colours + plain))
         self._queue(self.colour, np.tile(np.float32(PARTICLE_COLOUR), (self.simulation.system.n, 1)))
         #: rows of ``[R (row-major), centre]`` per obstacle [m], the kernel's pose input
         self.poses = np.zeros((max(len(self.obstacles), 1), 12), np.float32)
@@ -202,7 +211,7 @@ class SceneRenderer:
 
     def _build_grid(self, extent: float) -> None:
         # lines on every plane every 0.25 m (or a tenth of the scene), so the ground shows where things are
-        segments = []
+        segments, axes = [], []
         for obstacle in self.obstacles:
             if obstacle.type != "plane":
                 continue
@@ -215,10 +224,17 @@ class SceneRenderer:
             for a in np.arange(-np.floor(half / step), np.floor(half / step) + 1) * step:
                 segments += [obstacle.center + lift + a * u - half * v, obstacle.center + lift + a * u + half * v,
                              obstacle.center + lift + a * v - half * u, obstacle.center + lift + a * v + half * u]
+                axes += [obstacle.axis, obstacle.axis]
         self.n_grid = len(segments)
+        #: the grid's segments (end points in pairs [m]) and the normal of the plane each lies on
         self.grid = ti.Vector.field(3, ti.f32, max(self.n_grid, 2))
+        self.grid_normal = ti.Vector.field(3, ti.f32, max(self.n_grid // 2, 1))
+        #: two triangles a segment, placed by _place_grid for the view
+        self.n_grid_corners = 3 * self.n_grid
+        self._view = None
         if self.n_grid:
             self._queue(self.grid, np.array(segments))
+            self._queue(self.grid_normal, np.array(axes))
 
     def _queue(self, field, values) -> None:
         values = np.asarray(values)
@@ -302,8 +318,8 @@ class SceneRenderer:
                 rotation = ti.Matrix([[poses[o, 3 * r + c] for c in ti.static(range(3))]
                                       for r in ti.static(range(3))])
                 centre = ti.Vector([poses[o, 9], poses[o, 10], poses[o, 11]])
-                self.mesh_pos[k] = centre + rotation @ self.obstacle_body[k]
-                self.mesh_normal[k] = rotation @ self.obstacle_body_normal[k]
+                self.mesh_pos[self.n_grid_corners + k] = centre + rotation @ self.obstacle_body[k]
+                self.mesh_normal[self.n_grid_corners + k] = rotation @ self.obstacle_body_normal[k]
         if ti.static(self.n_triangles > 0):
             ti.loop_config(serialize=self.serial)
             for k in range(3 * self.n_triangles):
@@ -311,8 +327,8 @@ class SceneRenderer:
                 if ti.static(self.tearing):
                     if self._torn(k - k % 3):
                         corner = self.triangles[k - k % 3]   # all three corners on one point: not drawn
-                self.mesh_pos[self.n_obstacle_corners + k] = self.pos[corner]
-                self.mesh_normal[self.n_obstacle_corners + k] = self.normal[corner]
+                self.mesh_pos[self.first_cloth_corner + k] = self.pos[corner]
+                self.mesh_normal[self.first_cloth_corner + k] = self.normal[corner]
         count = 0
         ti.loop_config(serialize=self.serial)
         for p in range(self.n):
@@ -329,6 +345,51 @@ class SceneRenderer:
             if s >= 0 and alive[s] == 0:
                 torn = True
         return torn
+
+    @ti.kernel
+    def _place_grid(self, view: ti.types.ndarray()):
+        # each segment as a quad facing the eye, ``view[6]`` x its depth wide on either side (half a pixel
+        # there) and lifted as much above its plane, so that the plane hides none of it; a part nearer
+        # than ``view[7]`` (behind the eye, say) is cut off, as a rasteriser clips it
+        eye = ti.Vector([view[0], view[1], view[2]])
+        forward = ti.Vector([view[3], view[4], view[5]])
+        half, near = view[6], view[7]
+        for s in range(self.n_grid // 2):
+            a, b, n = self.grid[2 * s], self.grid[2 * s + 1], self.grid_normal[s]
+            da, db = (a - eye).dot(forward), (b - eye).dot(forward)
+            if da < near and db < near:
+                b = a  # all behind: six corners on one point, nothing drawn
+                da, db = near, near
+            elif da < near:
+                a = a + (b - a) * (near - da) / (db - da)
+                da = near
+            elif db < near:
+                b = b + (a - b) * (near - db) / (da - db)
+                db = near
+            d = b - a
+            wa, wb = d.cross(eye - a), d.cross(eye - b)
+            sa = wa * (half * da / ti.max(wa.norm(), 1e-12))  # (a view along the line: no width, none drawn)
+            sb = wb * (half * db / ti.max(wb.norm(), 1e-12))
+            ua, ub = a + n * (half * da), b + n * (half * db)
+            corners = ti.static((0, 1, 2, 0, 2, 3))
+            quad = [ua - sa, ua + sa, ub + sb, ub - sb]
+            for k in ti.static(range(6)):
+                self.mesh_pos[6 * s + k] = quad[corners[k]]
+                self.mesh_normal[6 * s + k] = n
+
+    def place_grid(self, camera, height_px: int) -> None:
+        """Lay the grid's quads out for ``camera`` (an :class:`~sandbox.viewer.camera.OrbitCamera`) in a
+        view ``height_px`` pixels high: lines a pixel wide, as GGUI draws its own (a launch when the view
+        has changed)."""
+        if not self.n_grid:
+            return
+        forward, _, _ = camera.basis()
+        eye = camera.target - camera.distance * forward
+        half = 0.5 * GRID_PX * camera.metres_per_pixel(height_px) / camera.distance  # per metre of depth
+        view = (*eye, *forward, half, 1e-3 * camera.distance)
+        if view != self._view:
+            self._view = view
+            self._launch_grid(np.array(view, np.float32))
 
     def update(self) -> None:
         """Read the simulation's current state into the draw fields (one kernel launch)."""
@@ -360,7 +421,7 @@ class SceneRenderer:
 
     # -- drawing ------------------------------------------------------------------------
 
-    def draw(self, scene, options: DrawOptions, camera, marker=None) -> None:
+    def draw(self, scene, options: DrawOptions, camera, marker=None, height_px: int = REFERENCE_HEIGHT_PX) -> None:
         """Add the simulation to a ``ti.ui.Scene`` (call :meth:`update` first).
 
         Args:
@@ -368,6 +429,7 @@ class SceneRenderer:
             options: what to draw.
             camera: the :class:`~sandbox.viewer.camera.OrbitCamera` (the lights sit relative to it).
             marker: a point to highlight [m] (the particle under the mouse), or None.
+            height_px: the view's height [px] (the grid's lines are a pixel wide).
         """
         forward, right, up = camera.basis()
         eye = camera.target - camera.distance * forward
@@ -376,14 +438,13 @@ class SceneRenderer:
             pos = eye + camera.distance * (r * right + u * up - b * forward)
             scene.point_light(pos=tuple(float(c) for c in pos), color=colour)
         px = camera.metres_per_pixel(REFERENCE_HEIGHT_PX)  # [m] per pixel of a 720 px frame
-        # one draw call for the solid soup: the obstacles, then the cloths when shown
+        # one draw call for the solid soup: the grid and the obstacles, then the cloths when shown
+        self.place_grid(camera, height_px)
         cloth = self.n_triangles and options.mesh
-        count = self.n_obstacle_corners + (3 * self.n_triangles if cloth else 0)
+        count = self.first_cloth_corner + (3 * self.n_triangles if cloth else 0)
         if count:
             scene.mesh(self.mesh_pos, normals=self.mesh_normal, vertex_count=count, two_sided=True,
                        per_vertex_color=self.mesh_checker if options.checker else self.mesh_plain)
-        if self.n_grid:
-            scene.lines(self.grid, width=1.0, color=GRID_COLOUR, vertex_count=self.n_grid)
         if self.n_triangles and options.wireframe:
             # normals given: without them GGUI computes some, and its kernel cannot take numpy indices
             scene.mesh(self.pos, indices=self.triangles, normals=self.normal, color=(0.08, 0.08, 0.08),

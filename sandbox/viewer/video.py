@@ -291,18 +291,24 @@ class ViewerVideo:
             self.clock.lap("caption")
         return out[..., :3]
 
-    def draw(self, runner) -> np.ndarray:
-        """Draw the current state, without the caption; GGUI's float read-back (``width x height x 4``,
-        a new array: see :func:`frame_into`)."""
-        clock = self.clock
+    def follow(self, runner) -> None:
+        """Take in the current state without drawing it: the draw fields, the trail and a following
+        camera, each of which goes on from the state before (a render process that draws every other
+        frame sees every one: sandbox/viewer/beside.py)."""
         self.renderer.update()
         followed = self.renderer.followed()
         if followed is not None:
             self.camera.track(*followed)
+
+    def draw(self, runner) -> np.ndarray:
+        """Draw the current state (after :meth:`follow`), without the caption; GGUI's float read-back
+        (``width x height x 4``, a new array: see :func:`frame_into`)."""
+        clock = self.clock
+        self.follow(runner)
         self.camera.apply(self.ti_camera, self.size[0] / self.size[1])
         self.scene.set_camera(self.ti_camera)
         clock.lap("update")
-        self.renderer.draw(self.scene, self.options, self.camera)
+        self.renderer.draw(self.scene, self.options, self.camera, height_px=self.size[1])
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")

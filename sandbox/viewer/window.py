@@ -273,7 +273,7 @@ class ViewerWindow:
             marker = runner.interaction.target
         elif self._hover is not None:
             marker = runner.interaction.position(self._hover)
-        self.renderer.draw(self.scene, self.options, self.camera, marker)
+        self.renderer.draw(self.scene, self.options, self.camera, marker, height_px=self.window.get_window_shape()[1])
         self.canvas.set_background_color(BACKGROUND)
         self.canvas.scene(self.scene)
         clock.lap("draw")
