@@ -488,8 +488,9 @@ class ParticleSystem(SpringForces):
     @ti.kernel
     def _positions(self, out: ti.types.ndarray(), load: ti.i32):
         # x into ``out`` (n x 3), or ``out`` into x with ``load``: a serial loop on the CPU, where the
-        # fields' own to_numpy / from_numpy wake Taichi's thread pool, which on a busy CPU waits for
-        # a core (the export's two processes, beside ffmpeg: 1.7 ms a frame's copy, against 0.07 idle)
+        # fields' own to_numpy / from_numpy are parallel loops that wake Taichi's thread pool, which on
+        # a busy CPU waits for a core (the cape's 896 positions: 9 us through Launch against 64 for
+        # to_numpy, idle; py-spy put 1.7 ms a frame on from_numpy in the export's drawing process)
         ti.loop_config(serialize=self.serial)
         for p in range(self.n):
             for c in ti.static(range(3)):
