@@ -10,10 +10,11 @@ Taichi, each builds a picture of the same scene (its particles, springs and obst
 no integrator, constraints or forces), opens an off-screen window while the parent
 builds and compiles its simulation, then draws the states the parent sends it
 (positions, time, torn springs) into slots of memory they share, as 8-bit pixels in
-GGUI's order. Each child sees every state, and draws those the parent gives it: what goes
-on from frame to frame (a following camera, a trail) is the same in each. The parent, idle while the children draw, turns each picture upright into
-a frame of the :class:`~sandbox.viewer.video.ViewerVideo`'s writer, writes the caption on
-it and hands the frames, in order, to the writer thread and encoder as ever.
+GGUI's order. Each child sees every state and draws those the parent gives it, so what
+goes on from frame to frame (a following camera, a trail) is the same in each. The
+parent, idle while the children draw, turns each picture upright into a frame of the
+:class:`~sandbox.viewer.video.ViewerVideo`'s writer, writes the caption on it and hands
+the frames, in order, to the writer thread and encoder as ever.
 
 Drawing sets the pace, so it may be spread: with two children each draws every other
 frame, and one's Python work and read-back run while the other's renderer takes the
@@ -22,10 +23,11 @@ in 2.9; but there the parent and ffmpeg already take what one child leaves, and 
 children made the whole command 1 % faster at best and 2 % slower when the VM was slow.
 So :func:`render_processes` chooses two only where there are four CPUs or more (not
 measured: no such machine was at hand), and ``--render-processes`` chooses. The
-transpose is the parent's so that it leaves the children (the whole command 4.09 s
-against 4.33 with the child turning frames upright). :data:`FRAMES` slots a child are in
-flight (sent, being drawn, or drawn and waiting for the frames before them), besides the
-writer's frames.
+transpose is the parent's so that it leaves the children (a command whose child skipped it
+took 4.09 s against 4.33; moved to the parent, with the positions' copies of
+:meth:`~sandbox.system.ParticleSystem.read_positions`, 4.23 against 4.43). :data:`FRAMES`
+slots a child are in flight (sent, being drawn, or drawn and waiting for the frames before
+them), besides the writer's frames.
 
 What the video guarantees holds: its output was checked when it was made, before
 anything is simulated; an interrupted or failed render leaves no file (the children
@@ -376,6 +378,7 @@ class RenderProcess:
                 self._error = RuntimeError(f"a render process stopped unexpectedly "
                                            f"(exit status {child.process.exitcode})")
             self._sent.clear()
+            self._drawn.clear()
             return
         kind = message[0]
         if kind == "drawn":
@@ -393,6 +396,7 @@ class RenderProcess:
                 self._error = message[1]
                 self._error.__notes__ = [f"in a render process:\n{message[2]}"]
             self._sent.clear()
+            self._drawn.clear()
         elif kind == "closed":
             child.done = True
 
