@@ -237,7 +237,7 @@ class RenderProcess:
             process.start()
             theirs.close()
             self._children.append(_Child(ours, process))
-        #: frames sent and not yet handed to the writer, by number: (slot, caption, child)
+        #: frames sent and not yet handed to the writer, by number: (slot, caption)
         self._sent: dict[int, tuple] = {}
         #: the slots of frames drawn before some frame sent earlier, by number
         self._drawn: dict[int, int] = {}
@@ -250,11 +250,6 @@ class RenderProcess:
     @property
     def size(self):
         return self.video.size
-
-    @property
-    def processes(self) -> int:
-        """How many children draw."""
-        return len(self._children)
 
     @property
     def frames_written(self) -> int:
@@ -287,7 +282,7 @@ class RenderProcess:
             self._positions = np.empty((system.n, 3), system.numpy_dtype)
         alive = system.spring_alive.to_numpy() if getattr(system, "tearing", False) else None
         number, self._next = self._next, self._next + 1
-        self._sent[number] = (slot, self.video.caption_lines(sim), child)  # (first: a signal may come at any line)
+        self._sent[number] = (slot, self.video.caption_lines(sim))  # (first: a signal may come at any line)
         child.in_flight += 1
         x, t = system.read_positions(self._positions), float(system.time)
         for other in self._children:  # every child sees every state (see ViewerVideo.follow); one draws it
@@ -404,7 +399,7 @@ class RenderProcess:
         """The drawn frames that are due, upright and captioned, to the writer, in order."""
         while self._due in self._drawn:
             slot = self._drawn.pop(self._due)
-            _, lines, _ = self._sent.pop(self._due)
+            _, lines = self._sent.pop(self._due)
             self._due += 1
             try:
                 frame = self.video.buffer()  # (waits while the writer's frames are all in flight)
