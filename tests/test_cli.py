@@ -1,5 +1,6 @@
 """The command line: validate, plugins, --set overrides, exit codes; and the runner behind it."""
 
+import gc
 import math
 import os
 import subprocess
@@ -296,3 +297,23 @@ def test_the_video_progress_bar_counts_frames_on_a_terminal_and_is_silent_elsewh
         bar.finish()
     assert " 3/10" in terminal.getvalue() and "10/10" in terminal.getvalue() and "frames" in terminal.getvalue()
     assert pipe.getvalue() == ""
+
+
+def test_the_command_keeps_its_start_up_heap_out_of_the_cycle_collector(monkeypatch):
+    # cli.entry, the console script and ``python -m sandbox``, freezes what start-up made before main
+    # runs and what is left when it returns (its finalisation then walks none of it); main, which
+    # the tests call, does not
+    from sandbox import cli
+
+    root = Path(__file__).resolve().parents[1]
+    assert 'cloth-sandbox = "sandbox.cli:entry"' in (root / "pyproject.toml").read_text()
+    assert "sys.exit(entry())" in (root / "sandbox" / "__main__.py").read_text()
+    gc.collect()
+    before, seen = gc.get_freeze_count(), []
+    monkeypatch.setattr(cli, "main", lambda: seen.append(gc.get_freeze_count()) or 3)
+    try:
+        assert cli.entry() == 3
+        assert seen[0] > before and gc.get_freeze_count() >= seen[0]
+    finally:
+        gc.unfreeze()
+    assert gc.get_freeze_count() == 0

@@ -40,6 +40,7 @@ the process (the command line); otherwise :func:`beside` returns the video itsel
 
 from __future__ import annotations
 
+import gc
 import mmap
 import multiprocessing
 import multiprocessing.connection
@@ -228,6 +229,10 @@ class RenderProcess:
         context = multiprocessing.get_context("fork")
         for stream in (sys.stdout, sys.stderr):  # (or a child would write out a copy of what is pending)
             stream.flush()
+        # what exists now (the modules: the command has only parsed its scene) stays out of the cycle
+        # collector, as the gc module's documentation advises before a fork: a child's collections then
+        # neither walk those objects nor write to them, so their pages stay shared (see cli.entry)
+        gc.freeze()
         self._children: list[_Child] = []
         for k in range(n):
             ours, theirs = context.Pipe()
