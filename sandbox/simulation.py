@@ -333,7 +333,7 @@ class Simulation:
         # at least the kinetic energy of everything moving at 1 m/s, so that a scene starting
         # at rest without gravity may still be pushed around (limit x 1e4: ~100 m/s)
         arrays = system.arrays
-        e = system.energy()
+        e = system.initial_energy()
         extent = float(np.ptp(arrays.positions, axis=0).max()) + 1.0
         g = float(np.linalg.norm(system.gravity))
         mass = float(arrays.masses.sum())

@@ -458,6 +458,22 @@ class ParticleSystem(SpringForces):
         return {"kinetic": kinetic, "gravity": gravity, "spring": spring,
                 "total": kinetic + gravity + spring}
 
+    def initial_energy(self) -> dict[str, float]:
+        """Kinetic and spring energy [J] of the scene's initial state (what :meth:`energy` reads after
+        :meth:`reset`), from :attr:`arrays` in float64 on the host: no kernel to compile for a number
+        that a simulation needs once, as it starts (the reduction's compile is 35 ms of the cape's
+        start on the 2-core VM)."""
+        a = self.arrays
+        v = np.where(a.pinned[:, None], 0.0, a.velocities)
+        kinetic = 0.5 * float(np.sum(a.masses * np.einsum("ij,ij->i", v, v)))
+        spring = 0.0
+        if self.n_springs:
+            ends, values = self._spring_table()
+            rest, ks, _, k_scale = values.T
+            stretch = np.linalg.norm(a.positions[ends[:, 1]] - a.positions[ends[:, 0]], axis=1) - rest
+            spring = 0.5 * float(np.sum(ks * k_scale * stretch * stretch))
+        return {"kinetic": kinetic, "spring": spring}
+
     @ti.kernel
     def _momentum(self):
         self._sum3[None] = zeros(self.dtype, 3)

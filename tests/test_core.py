@@ -2,6 +2,7 @@
 
 import math
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,6 +141,34 @@ def test_energy_terms():
     assert e["kinetic"] == 0.0
     assert e["total"] == pytest.approx(e["spring"] + e["gravity"])
 
+
+
+@pytest.mark.parametrize("scene", ["strain pair", "tear.yaml", "cape.yaml"])
+def test_initial_energy_on_the_host_is_the_reductions(scene):
+    # ParticleSystem.initial_energy (the divergence check's energy scale, without a kernel) against the
+    # device's reduction of the same state: strain springs, moving particles, pins (which do not move),
+    # springs that tear; the scenes' cloths start at rest, so they are shaken and stretched first
+    from sandbox.scene import load_scene
+
+    root = Path(__file__).resolve().parents[1]
+    spec = spring_pair("strain", ks=7.0, v1=(0.3, -2.0, 1.0)) if scene == "strain pair" else load_scene(
+        root / "scenes" / scene)
+    system = sandbox.Simulation(spec, precision="f64").system
+    if scene == "strain pair":
+        start = system.initial_energy()
+        assert start["kinetic"] == pytest.approx(0.5 * 1.0 * (0.3 ** 2 + 2.0 ** 2 + 1.0 ** 2))
+        assert start["spring"] == pytest.approx(0.5 * 7.0 / 0.5 * 1.0 ** 2)
+    else:
+        rng = np.random.default_rng(3)
+        arrays = system.arrays
+        arrays.positions = arrays.positions + rng.normal(0.0, 0.01, arrays.positions.shape)
+        arrays.velocities = rng.normal(0.0, 1.0, arrays.velocities.shape)
+        system.reset()   # the state uploaded again from the arrays
+        start = system.initial_energy()
+        assert start["kinetic"] > 0.1 and start["spring"] > 1e-3
+    device = system.energy()
+    assert start["kinetic"] == pytest.approx(device["kinetic"], rel=1e-12)
+    assert start["spring"] == pytest.approx(device["spring"], rel=1e-12)
 
 # -- API ---------------------------------------------------------------------------
 
