@@ -3,7 +3,8 @@
 The bare loop is what GGUI alone costs for the picture: an off-screen window
 of the same size draws the scene's first frame (the same triangles, lights
 and pins, built once with numpy as static fields, in one mesh and one
-particles call) and reads every frame back with
+particles call; the ground's grid lines are the viewer's own quads, placed
+once for the camera) and reads every frame back with
 ``get_image_buffer_as_numpy``, and nothing else: no simulation, no
 conversion, no encoding. The export runs the real
 :class:`~sandbox.viewer.ViewerVideo` through the :class:`~sandbox.runner.Runner`
@@ -17,7 +18,9 @@ simulation compiles (or loads) its kernels and is shown apart. Then ``--processe
 alternations of a ``cloth-sandbox render`` process and of ``bare_render.py``
 (the same bare loop as a process of its own, which imports only numpy and
 Taichi and reads the picture from a file) give the whole command's time against
-the bare loop's, start-up included on both sides. (The export rounds run in this process, where
+the bare loop's, start-up included on both sides; each alternation also runs the bare loop without
+the grid's quads (which the bare loop lacked until 2026-12-24: the export's ratio to it is printed
+too). (The export rounds run in this process, where
 Taichi is already running, so they draw in line; the command draws in a process of its own,
 ``sandbox/viewer/beside.py``, and only the ``--processes`` figures measure that.)
 
@@ -50,20 +53,29 @@ import sandbox  # noqa: E402
 from sandbox.cli import default_scene  # noqa: E402
 from sandbox.runner import Runner  # noqa: E402
 from sandbox.viewer.camera import OrbitCamera  # noqa: E402
-from sandbox.viewer.render import (BACKGROUND, CLOTH_COLOURS, OBSTACLE_COLOUR, PIN_COLOUR,  # noqa: E402
-                                   scene_bounds)
+from sandbox.viewer.render import (BACKGROUND, CLOTH_COLOURS, GRID_COLOUR, OBSTACLE_COLOUR,  # noqa: E402
+                                   PIN_COLOUR, SceneRenderer, scene_bounds)
 from sandbox.viewer.shapes import obstacle_mesh  # noqa: E402
 from sandbox.viewer.video import ViewerVideo, _window  # noqa: E402
 
 
 class StaticPicture:
-    """The scene's first frame as plain fields, built with numpy (not by the viewer), drawn by GGUI calls."""
+    """The scene's first frame as plain fields, built with numpy (not by the viewer), drawn by GGUI calls;
+    the ground's grid lines (unless not ``grid``) are the viewer's quads, placed for a view ``height_px`` high."""
 
-    def __init__(self, sim):
+    def __init__(self, sim, height_px: int = 720, grid: bool = True):
         x = sim.positions()
         lo, hi = scene_bounds(sim)
         extent = float(np.linalg.norm(hi - lo)) or 1.0
+        self.camera = OrbitCamera.framing(lo, hi, sim.scene.camera)
         points, normals, colours = [], [], []
+        if grid:  # (first, as in the viewer's triangle soup)
+            renderer = SceneRenderer(sim)
+            renderer.place_grid(self.camera, height_px)
+            corners = renderer.n_grid_corners
+            points.append(renderer.mesh_pos.to_numpy()[:corners])
+            normals.append(renderer.mesh_normal.to_numpy()[:corners])
+            colours.append(np.tile(GRID_COLOUR, (corners, 1)))
         for obstacle in sim.obstacles:
             body, body_n, triangles = obstacle_mesh(obstacle, extent)
             pose, corners = obstacle.pose_at(0.0), triangles.reshape(-1)
@@ -90,7 +102,6 @@ class StaticPicture:
             self._field(self.arrays[key]) for key in ("pos", "normal", "colour", "pinned"))
         self.n_pinned = len(self.arrays["pinned"])
         self.radius = 0.01 * extent
-        self.camera = OrbitCamera.framing(lo, hi, sim.scene.camera)
 
     @staticmethod
     def _field(data):
@@ -227,7 +238,8 @@ def main(argv=None):
     os.chdir(folder)  # GGUI leaves imgui.ini in the current folder
     size = tuple(int(v) for v in args.size.split("x"))
     sandbox.init(args.arch, "f32")
-    picture = StaticPicture(sandbox.Simulation(args.scene, arch=args.arch))
+    first = sandbox.Simulation(args.scene, arch=args.arch)
+    picture, gridless = StaticPicture(first, size[1]), StaticPicture(first, size[1], grid=False)
     bare_loop(picture, size, 3)  # compile GGUI's copy kernels
     rows = {"bare": [], "export": [], "paused": []}
     with tempfile.TemporaryDirectory() as folder:
@@ -239,12 +251,14 @@ def main(argv=None):
             rows["paused"].append(export(args.scene, size, args.frames, args.fps, True, out, args.arch))
             totals = ", ".join(f"{key} {row[-1]['total']:.2f} s" for key, row in rows.items())
             print(f"round {k + 1}: {totals}", flush=True)
-        picture_file = Path(folder) / "picture.npz"
+        picture_file, gridless_file = Path(folder) / "picture.npz", Path(folder) / "gridless.npz"
         picture.save(picture_file)
-        whole, bare_whole = [], []
+        gridless.save(gridless_file)
+        whole, bare_whole, gridless_whole = [], [], []
         for _ in range(0 if args.no_command else args.processes):
             bare_whole.append(bare_process(picture_file, size, args.frames))
             whole.append(command(args.scene, size, args.frames, args.fps, out, args.arch))
+            gridless_whole.append(bare_process(gridless_file, size, args.frames))
     n = args.frames
 
     def median(key, what):
@@ -266,6 +280,9 @@ def main(argv=None):
         print(f"{'bare loop (bare_render.py)':<36}{statistics.median(bare_whole):8.2f}{1.0:8.2f}")
         print(f"{'cloth-sandbox render':<36}{statistics.median(whole):8.2f}"
               f"{statistics.median(a / b for a, b in zip(whole, bare_whole)):8.2f}")
+        print(f"{'bare loop without the grid':<36}{statistics.median(gridless_whole):8.2f}"
+              f"{statistics.median(a / b for a, b in zip(gridless_whole, bare_whole)):8.2f}"
+              f"   (the render: {statistics.median(a / b for a, b in zip(whole, gridless_whole)):.2f} x this)")
     stages = [r["stages"] for r in rows["export"]]
     print("\nexport stages after the first step, ms a frame (means, medians over rounds;"
           " ffmpeg encodes beside them, in its own process):")

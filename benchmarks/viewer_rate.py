@@ -182,7 +182,8 @@ def run(args):
     os.chdir(folder)  # GGUI leaves imgui.ini in the current folder
     size = tuple(int(v) for v in args.size.split("x"))
     sandbox.init(args.arch, "f32")
-    picture = StaticPicture(sandbox.Simulation(scene, arch=args.arch))
+    # (without the ground's grid, as the figures in the README were measured; render_rate.py draws it)
+    picture = StaticPicture(sandbox.Simulation(scene, arch=args.arch), size[1], grid=False)
     bare_window(picture, size, 3, args.fps)
     viewer(scene, size, 3, args.fps, False, args.arch)  # compile everything once (and fill the kernel cache)
     bare, live, paused, realtime, stages = [], [], [], [], []
