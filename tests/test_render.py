@@ -151,6 +151,33 @@ def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["beside.mp4", "inline.mp4", "two.mp4"]
 
 
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling policies")
+def test_the_render_parent_waits_its_turn_as_a_batch_thread_and_is_put_back():
+    # RenderProcess makes its thread SCHED_BATCH after the fork (so that, woken by a child's message,
+    # it does not preempt that child) and close() puts the policy back; an idle thread is left as it is
+    import threading
+
+    from sandbox.viewer.beside import _as_batch, _restore_scheduling
+
+    seen = []
+
+    def thread(start_idle):
+        if start_idle:
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+        before = _as_batch()
+        seen.append((before, os.sched_getscheduler(0)))
+        _restore_scheduling(before)
+        seen.append(os.sched_getscheduler(0))
+
+    for start_idle in (False, True):
+        worker = threading.Thread(target=thread, args=(start_idle,))
+        worker.start()
+        worker.join()
+    assert seen[0][0][0] == os.SCHED_OTHER and seen[0][1] == os.SCHED_BATCH and seen[1] == os.SCHED_OTHER
+    assert seen[2] == (None, os.SCHED_IDLE) and seen[3] == os.SCHED_IDLE
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # (this thread untouched)
+
+
 def test_a_render_whose_process_is_killed_leaves_no_file(scene, tmp_path):
     # SIGKILL gives the command no chance to clean up; the child drawing its frames sees the pipe
     # close and removes the partial file, and ffmpeg stops as its input ends

@@ -188,6 +188,37 @@ def _wait_gone(pid: int | None, timeout: float) -> None:
         time.sleep(0.05)
 
 
+def _as_batch():
+    """Make the calling thread (and the threads it starts) a ``SCHED_BATCH`` one where it is an ordinary
+    one (Linux); its policy and parameters before, or None.
+
+    The parent wakes for each picture a child has drawn and each message, and an ordinary thread that
+    wakes may preempt the one running on that core, which is often the child that set the pace and has
+    just sent the message; a batch thread waits for the core instead (see ``sched(7)``). The encoder,
+    started after, inherits it (with its niceness). Measured in
+    alternations of ``cloth-sandbox render`` of the cape on the 2-core VM, 180 frames: 8.75 against
+    8.97 s median over six (faster in five), 8.71 against 8.94 over another six (faster in all).
+    """
+    if not hasattr(os, "sched_setscheduler"):
+        return None
+    try:
+        before = os.sched_getscheduler(0), os.sched_getparam(0)
+        if before[0] != os.SCHED_OTHER:  # (real-time or idle already: as it is)
+            return None
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+    except OSError:
+        return None
+    return before
+
+
+def _restore_scheduling(before) -> None:
+    if before is not None:
+        try:
+            os.sched_setscheduler(0, *before)
+        except OSError:
+            pass
+
+
 class _Child:
     """A render process and the parent's end of its pipe."""
 
@@ -242,6 +273,8 @@ class RenderProcess:
             process.start()
             theirs.close()
             self._children.append(_Child(ours, process))
+        #: this thread's scheduling before :func:`_as_batch` (put back by :meth:`close`), or None
+        self._scheduling = _as_batch()
         #: frames sent and not yet handed to the writer, by number: (slot, caption)
         self._sent: dict[int, tuple] = {}
         #: the slots of frames drawn before some frame sent earlier, by number
@@ -322,6 +355,8 @@ class RenderProcess:
                 child.process.join()
             child.connection.close()
         failed, self._error = self._error, None
+        _restore_scheduling(self._scheduling)
+        self._scheduling = None
         if self._opened:
             self.video.close(runner, completed and failed is None)  # raises the encoder's error
         if completed and failed is not None:
