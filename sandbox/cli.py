@@ -296,12 +296,16 @@ def entry() -> int:
     after ``cloth-sandbox render`` of the cape. Objects still die by their reference counts; only a
     reference cycle made before the freeze is never collected, and so it is done here, for a
     process that ends when :func:`main` returns, and not in :func:`main`, which the tests call
-    again and again in one process.
+    again and again in one process. Taichi's program, which writes the offline cache of kernels as
+    Python collects it, is among those cycles: it is ended first (:func:`sandbox.runtime.finish`).
     """
     gc.freeze()
     try:
         return main()
     finally:
+        from . import runtime
+
+        runtime.finish()
         gc.freeze()
 
 

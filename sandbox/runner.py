@@ -169,7 +169,8 @@ class Runner:
             self.last_substeps = substeps
             if substeps:
                 self.interaction.step_frame(substeps)
-                self.simulation.check_divergence()
+                if not self.simulation.state_checked:   # (the compiled frame measured it: nothing to launch)
+                    self.simulation.check_divergence()
         except Diverged as error:
             self._restore()
             self.paused, self.error = True, error

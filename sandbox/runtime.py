@@ -124,6 +124,20 @@ def backend() -> str:
     return ti.lang.impl.current_cfg().arch.name
 
 
+def finish() -> None:
+    """End the Taichi runtime, if one runs, so that Taichi writes the kernels it compiled to its offline
+    cache (2-3 ms). Its program does so when it is finalised, at :func:`ti.reset` or when Python
+    collects it, which a process that ends without collecting its garbage never does: one whose
+    objects were frozen (:func:`sandbox.cli.entry`) or that leaves by ``os._exit`` (a render
+    process). Fields and simulations of the runtime are gone afterwards, as after a reset."""
+    global _current, generation
+    if _current is None:
+        return
+    ti.reset()
+    _current = None
+    generation += 1
+
+
 def current() -> tuple[str, str] | None:
     """``(arch, precision)`` as requested at the last :func:`init`, or None."""
     return _current

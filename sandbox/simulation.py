@@ -81,6 +81,10 @@ class Simulation:
         self.fused = type(self).default_fused if fused is None else bool(fused)
         self._compiled: CompiledStep | None = None
         self._compiled_run: tuple = (None,)   # (the compiled step, its run, its frame_mode)
+        #: the state the last :meth:`step` left was measured in the compiled frame and found healthy
+        #: (no value not finite, the energy within the limit): :meth:`check_divergence` would find
+        #: nothing, so a caller that checks after each call (the runner) may skip it
+        self.state_checked = False
         # integrators switched away from, by (class, parameters): each with its compiled step, so
         # switching back neither binds nor compiles again
         self._kept: dict = {}
@@ -234,6 +238,7 @@ class Simulation:
         if n < 0:
             raise ValueError(f"step() takes a non-negative number of steps, got {n}")
         n = int(n)
+        self.state_checked = False
         if self.diverged is not None:
             raise Diverged(self.diverged.time, self.diverged.integrator, self.diverged.dt,
                            f"{self.diverged.reason}; reset() before stepping again")
@@ -258,15 +263,16 @@ class Simulation:
         if self._compiled_run[0] is not self._compiled:   # (its attributes cost ~1 us a read: read once)
             self._compiled_run = (self._compiled, self._compiled.run, self._compiled.frame_mode)
         (_, run, frame_mode), system, dt, done = self._compiled_run, self.system, float(self.dt), 0
+        healthy = False
         while done < n:
             interval = min(self.check_interval, _I32_MAX)
             due = interval - self.steps % interval   # the steps to the next divergence check
             t = system.time
             if frame_mode:   # the checks run in the kernel, which stops after one that fails
-                ran, alarm = run(min(n - done, _I32_MAX), t, dt, drag, done, n,
-                                 (due, interval, self.energy_growth_limit * self._energy_scale))
+                ran, alarm, healthy = run(min(n - done, _I32_MAX), t, dt, drag, done, n,
+                                          (due, interval, self.energy_growth_limit * self._energy_scale))
             else:   # chunks end on the checks, as they do step by step
-                ran, _ = run(min(n - done, due), t, dt, drag, done, n)
+                ran, _, _ = run(min(n - done, due), t, dt, drag, done, n)
                 alarm = ran == due
             for _ in range(ran):   # (step by step: the same rounding as the Python path's clock)
                 t += dt
@@ -275,6 +281,7 @@ class Simulation:
             done += ran
             if alarm:   # (in frame mode the host's own measurement says why, or finds it within the limit)
                 self.check_divergence()
+        self.state_checked = healthy and done == n
 
     def _step_python(self, drag, k: int, n: int) -> None:
         system, dt = self.system, float(self.dt)
@@ -346,6 +353,7 @@ class Simulation:
         self.solver.reset()   # (and torn constraint pairs)
         self.steps = 0
         self.diverged = None
+        self.state_checked = False
         self.integrator.reset()
 
     # -- reading state --------------------------------------------------------

@@ -102,11 +102,13 @@ class CompiledStep:
     def _substeps(self, poses: ti.template(), steps, t0, dt, check):
         # the divergence checks too: after step `check` (from 1) and every `every` steps from there, the
         # state's health; the loop stops after a check that finds a value not finite or the energy
-        # past the limit. It leaves 2 x the steps done, + 1 if it stopped so, in the control's outcome.
+        # past the limit. Then, unless it stopped, the health of the state it leaves (what the runner
+        # asks after each frame: Simulation.state_checked). The control's outcome is 4 x the steps
+        # done, + 2 if a check stopped them, + 1 if the state left may have diverged.
         control = self.control
         iterations, every = control.counts[0], control.counts[1]
         tolerance, limit = control.values[0], control.values[1]
-        done, due = 2 * steps, check
+        done, due, unhealthy = 2 * steps, check, 0
         ti.loop_config(serialize=True)
         for k in range(steps):
             if done == 2 * steps:   # (not stopped; a flag rather than a break: it came out quicker to compile)
@@ -114,11 +116,15 @@ class CompiledStep:
                 if ti.static(self.has_constraints):   # (with the integrator's position step, see Integrator)
                     self.solver.project_all(self.integrator.position_step(dt), iterations, tolerance)
                 self._place_hand(k, dt)
-                if k + 1 == due:
-                    due += every
-                    if self.system.may_have_diverged(limit):
-                        done = 2 * (k + 1) + 1
-        control.counts[2] = done
+                if k + 1 == due or k + 1 == steps:   # (one measurement in the code: it is long)
+                    bad = self.system.may_have_diverged(limit)
+                    if k + 1 == due:
+                        due += every
+                        if bad:
+                            done = 2 * (k + 1) + 1
+                    if k + 1 == steps:
+                        unhealthy = bad
+        control.counts[2] = 2 * done + unhealthy
 
     # -- step mode ----------------------------------------------------------------------
 
@@ -158,7 +164,7 @@ class CompiledStep:
     # -- driving ------------------------------------------------------------------------
 
     def run(self, steps: int, t0: float, dt: float, drag=None, k0: int = 0, n_drag: int = 1,
-            check: tuple = (1 << 30, 1 << 30, float("inf"))) -> tuple[int, bool]:
+            check: tuple = (1 << 30, 1 << 30, float("inf"))) -> tuple[int, bool, bool]:
         """Advance ``steps`` steps of ``dt`` from time ``t0`` (the caller keeps the clock).
 
         Args:
@@ -169,7 +175,9 @@ class CompiledStep:
                 measurement that finds a value not finite or kinetic + spring energy over ``limit`` [J].
 
         Returns:
-            ``(steps done, whether a measurement stopped them)``; step mode measures nothing.
+            ``(steps done, whether a measurement stopped them, whether the state left was measured and
+            found healthy)``: in frame mode the kernel measures the state it leaves too, unless a
+            measurement stopped it; step mode measures nothing.
         """
         return self._driver.run(steps, t0, dt, drag, k0, n_drag, check)
 
@@ -187,7 +195,11 @@ class _Driver:
         self.relax, self.finish = Launch(step, "_pass"), Launch(step, "_finish")
         self.passes_finish = step._passes_finish   # (its passes are a template: Taichi's path)
 
-    def run(self, steps: int, t0: float, dt: float, drag, k0: int, n_drag: int, check: tuple) -> tuple[int, bool]:
+    def run(self, steps: int, t0: float, dt: float, drag, k0: int, n_drag: int,
+            check: tuple) -> tuple[int, bool, bool]:
+        """``steps`` steps (frame mode: up to a divergence check that finds trouble); the steps run,
+        whether a check fell due and found trouble, and whether the state left was found healthy
+        (frame mode only: step mode leaves that to the host)."""
         self.set_hand(drag, k0, n_drag)
         solver = self.solver
         if self.frame_mode:
@@ -202,10 +214,8 @@ class _Driver:
                 self.frame_still(steps, t0, dt, first)
             if solver is not None:
                 solver._iterations_used = None  # counted in the kernel; read when asked
-            if first > steps:
-                return steps, False   # no check fell due (the outcome is read only when one did: ~13 us)
-            done = self.control.counts[2]
-            return done >> 1, bool(done & 1)
+            outcome = self.control.counts[2]   # (~13 us a read; the host's own check costs several times that)
+            return outcome >> 2, bool(outcome & 2), not outcome & 1
         poses = self.kinematics.table(t0, dt, steps)
         for k in range(steps):
             self.step(poses, k, t0 + k * dt, dt)
@@ -224,7 +234,7 @@ class _Driver:
                         break
                 solver._iterations_used = used
                 self.finish(dt, k)
-        return steps, False
+        return steps, False, False
 
 
 @ti.data_oriented
@@ -281,7 +291,8 @@ class FrameControl:
     """What a compiled frame reads that seldom changes, in fields (each kernel argument adds
     microseconds to a launch): the relaxation's passes and tolerance, the steps between divergence
     checks and the energy limit [J], written only when one of them changes; and the frame's outcome
-    (``counts[2]``: 2 x the steps done, + 1 if a divergence check stopped them).
+    (``counts[2]``: 4 x the steps done, + 2 if a divergence check stopped them, + 1 if the state they
+    left may have diverged).
 
     Args:
         dtype: the simulation's float type. Allocate inside the simulation's ``runtime.batch()``.

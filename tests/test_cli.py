@@ -242,6 +242,35 @@ def test_divergence_is_handed_to_the_backend_and_the_last_finite_state_kept():
                fps=20, frames=40).run()
 
 
+def test_the_runner_takes_the_compiled_frames_measurement_and_still_stops_at_the_diverging_frame(monkeypatch):
+    # a frame compiled in frame mode measures the state it leaves (Simulation.state_checked), so the
+    # runner launches no reduction of its own for it; a diverging simulation is caught at the same
+    # frame as on the Python path, which the runner checks after every frame (the in-kernel checks
+    # every check_interval steps are out of the way here)
+    from sandbox.system import ParticleSystem
+
+    calls = []
+    health = ParticleSystem.health
+    monkeypatch.setattr(ParticleSystem, "health", lambda self: calls.append(1) or health(self))
+    seen = {}
+    for fused in (True, False):
+        sim = _pendulum(dt=0.05, integrator="explicit_euler", ks=5000.0)
+        sim.fused, sim.check_interval = fused, 10 ** 9
+        backend, calls[:] = Recorder(carry_on=True), []
+        Runner(sim, backend, fps=20, frames=40).run()
+        seen[fused] = backend.times, backend.errors[0].time, len(calls)
+        assert len(backend.errors) == 1 and sim.system.state_is_finite()
+        assert sim.state_checked is False   # (restored after the divergence: not measured since)
+    (times, when, fused_calls), (python_times, python_when, python_calls) = seen[True], seen[False]
+    assert times == python_times and when == python_when and len(times) == 40
+    assert fused_calls == 1 and python_calls == times.index(times[-1]) + 1   # the alarm's own; one a frame
+    sim = _pendulum()
+    sim.step(10)
+    assert sim.state_checked
+    sim.reset()
+    assert not sim.state_checked
+
+
 def test_drag_moves_the_grabbed_particle_to_the_target_over_the_substeps():
     sim = _pendulum()
     runner = Runner(sim, ViewerNull(), fps=50)
@@ -301,9 +330,10 @@ def test_the_video_progress_bar_counts_frames_on_a_terminal_and_is_silent_elsewh
 
 def test_the_command_keeps_its_start_up_heap_out_of_the_cycle_collector(monkeypatch):
     # cli.entry, the console script and ``python -m sandbox``, freezes what start-up made before main
-    # runs and what is left when it returns (its finalisation then walks none of it); main, which
-    # the tests call, does not
-    from sandbox import cli
+    # runs and what is left when it returns (its finalisation then walks none of it), after ending
+    # Taichi's runtime (which writes the offline cache as it is collected); main, which the tests
+    # call, does neither
+    from sandbox import cli, runtime
 
     root = Path(__file__).resolve().parents[1]
     assert 'cloth-sandbox = "sandbox.cli:entry"' in (root / "pyproject.toml").read_text()
@@ -311,9 +341,10 @@ def test_the_command_keeps_its_start_up_heap_out_of_the_cycle_collector(monkeypa
     gc.collect()
     before, seen = gc.get_freeze_count(), []
     monkeypatch.setattr(cli, "main", lambda: seen.append(gc.get_freeze_count()) or 3)
+    monkeypatch.setattr(runtime, "finish", lambda: seen.append("finish"))   # (not this process's runtime)
     try:
         assert cli.entry() == 3
-        assert seen[0] > before and gc.get_freeze_count() >= seen[0]
+        assert seen[0] > before and seen[1:] == ["finish"] and gc.get_freeze_count() >= seen[0]
     finally:
         gc.unfreeze()
     assert gc.get_freeze_count() == 0

@@ -151,6 +151,20 @@ def test_the_render_process_draws_the_frames_of_the_render_loop(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["beside.mp4", "inline.mp4", "two.mp4"]
 
 
+def test_the_render_command_and_its_drawing_process_keep_their_kernels_in_the_offline_cache(tmp_path):
+    # both processes end without collecting their garbage (cli.entry freezes it; the child leaves by
+    # os._exit), which is when Taichi's program would write its offline cache: runtime.finish ends
+    # it first. The frame kernel is the command's, the renderer's frame kernel the child's alone
+    cache = tmp_path / "ticache"
+    result = _cli("render", Path(__file__).resolve().parent.parent / "scenes" / "single_spring.yaml",
+                  "-o", tmp_path / "v.mp4", "--duration", "0.1", "--size", "64x48", "--quiet",
+                  TI_OFFLINE_CACHE_FILE_PATH=str(cache))
+    assert result.returncode == 0, result.stderr
+    kernels = [p.read_bytes() for p in cache.rglob("*.tic")]
+    for name in (b"_frame_still_c", b"_update_c"):
+        assert any(name in kernel for kernel in kernels), name
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux scheduling policies")
 def test_the_render_parent_waits_its_turn_as_a_batch_thread_and_is_put_back():
     # RenderProcess makes its thread SCHED_BATCH after the fork (so that, woken by a child's message,

@@ -173,6 +173,12 @@ def _serve(connection, parents_ends, video, scene, precision, slots) -> None:
             video.window.destroy()
         _remove_imgui_ini(had_ini)
         send("closed")
+        try:  # the kernels this process compiled, into Taichi's offline cache: it leaves by os._exit
+            from .. import runtime
+
+            runtime.finish()
+        except Exception:
+            pass
 
 
 def _wait_gone(pid: int | None, timeout: float) -> None:
