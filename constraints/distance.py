@@ -193,9 +193,9 @@ class Distance(Constraint):
         if self.tears and self.pairs is None and self.count:
             system.enable_tearing()   # a spring it breaks leaves the force path and the drawn mesh
         if self.count:
-            ends, lengths = pairs.astype(np.int32), system.to_float(rest)
-            springs = self.pair_spring.astype(np.int32)
-            runtime.write(lambda: self._load(ends, lengths, springs))
+            runtime.upload(self.ends, pairs)
+            runtime.upload(self.rest_length, rest)
+            runtime.upload(self.spring, self.pair_spring)
         runtime.write(self.reset)
         if self.method == "jacobi":
             self._bind_jacobi(system, pairs)
@@ -249,13 +249,6 @@ class Distance(Constraint):
         starts = np.cumsum(start).astype(np.int32)
         entries = np.stack([which[order], sign[order]], axis=1).astype(np.int32).reshape(-1, 2)
         runtime.write(lambda: self._load_jacobi(starts, entries))
-
-    @ti.kernel
-    def _load(self, ends: ti.types.ndarray(), lengths: ti.types.ndarray(), springs: ti.types.ndarray()):
-        for k in range(ends.shape[0]):
-            self.ends[k] = ti.Vector([ends[k, 0], ends[k, 1]])
-            self.rest_length[k] = lengths[k]
-            self.spring[k] = springs[k]
 
     @ti.kernel
     def _load_jacobi(self, starts: ti.types.ndarray(), entries: ti.types.ndarray()):

@@ -235,7 +235,7 @@ class SelfCollision(Constraint):
         self.loose = ti.field(ti.i32, n)
         self.has_loose = bool((place[:, 1] < 0).any())
         loose = (place[:, 1] < 0).astype(np.int32)
-        runtime.write(lambda: self.loose.from_numpy(loose))
+        runtime.upload(self.loose, loose)
 
     @ti.kernel
     def _load_csr(self, start: ti.template(), values: ti.template(), starts: ti.types.ndarray(),

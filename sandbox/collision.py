@@ -85,35 +85,25 @@ class Collision(Constraint, ForceTerm):
         self.contact = ti.field(ti.i32, system.n)
         if obs and any(o.spec.stiffness > 0 or o.spec.damping > 0 for o in obs):
             system.force_terms.append(self)
-        runtime.write(self._upload)
+        self._upload()
 
     def _upload(self) -> None:
-        obs, f = self.obstacles, self.system.to_float
+        # per obstacle: margin, stiffness, damping, friction, centre at t = 0, and its pose then (centre,
+        # rotation) as the pose of the step before too; no particle in contact
+        obs, up = self.obstacles, runtime.upload
         if obs:
-            poses = [o.pose_at(0.0) for o in obs]
-            # per obstacle: margin, stiffness, damping, friction, centre at t = 0, pose (centre, rotation)
-            table = np.array([[o.spec.margin, o.spec.stiffness, o.spec.damping, o.spec.friction, *o.center,
-                               *pose.center, *np.asarray(pose.rotation).ravel()] for o, pose in zip(obs, poses)])
-            self._load(f(table))
-        self._clear_contacts()
-
-    @ti.kernel
-    def _load(self, table: ti.types.ndarray()):
-        for o in range(table.shape[0]):
-            self.margin[o], self.stiffness[o] = table[o, 0], table[o, 1]
-            self.damping[o], self.friction[o] = table[o, 2], table[o, 3]
-            for i in ti.static(range(3)):
-                self.center0[o][i] = table[o, 4 + i]
-                self.center[o][i] = table[o, 7 + i]
-                self.center_prev[o][i] = table[o, 7 + i]
-                for j in ti.static(range(3)):
-                    self.rot[o][i, j] = table[o, 10 + 3 * i + j]
-                    self.rot_prev[o][i, j] = table[o, 10 + 3 * i + j]
-
-    @ti.kernel
-    def _clear_contacts(self):
-        for p in range(self.system.n):
-            self.contact[p] = -1
+            specs, poses = [o.spec for o in obs], [o.pose_at(0.0) for o in obs]
+            for field, key in ((self.margin, "margin"), (self.stiffness, "stiffness"), (self.damping, "damping"),
+                               (self.friction, "friction")):
+                up(field, np.array([getattr(spec, key) for spec in specs], dtype=float))
+            centres = np.array([pose.center for pose in poses], dtype=float)
+            rotations = np.array([np.asarray(pose.rotation) for pose in poses], dtype=float)
+            up(self.center0, np.array([o.center for o in obs], dtype=float))
+            up(self.center, centres)
+            up(self.center_prev, centres)
+            up(self.rot, rotations)
+            up(self.rot_prev, rotations)
+        up(self.contact, np.full(self.system.n, -1))
 
     # -- geometry -------------------------------------------------------------
 

@@ -32,7 +32,10 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
    offline cache 2-3x faster (benchmarks/switch_rate.py). The frontend also reads and tokenises each
    function's source, and re-wraps each of its lines, for every inlined copy (336 times for the
    cape's first frame, for far fewer functions): :func:`memoise_function_source` reads each
-   function once (0.17 -> 0.05 s of a 1.4 s first step).
+   function once (0.17 -> 0.05 s of a 1.4 s first step). What is left of a message's cost was
+   mostly ``textwrap`` wrapping lines that fit in 80 columns: :class:`LineWrapper` gives those
+   back as textwrap would, without its regular expressions (the cape's render process formats
+   3,900 messages: 75-116 ms -> about 50).
 
 9. **Taichi's own small-matrix methods cost compile time at every call** (``@``, ``transpose``,
    ``dot``, ``norm``, ``norm_sqr``, even ``ti.Vector.zero``): each is a generic ``ti.func`` over
@@ -56,10 +59,19 @@ The rules (each was a bug or a measured slowdown here before it was a rule):
     us. Attribute reads on a data-oriented object cost about a microsecond each for the same
     reason, so the compiled step's driver keeps what it reads in a plain object.
 
+11. **Every kernel a process loads costs it 10-45 ms at start, however small** (2-core VM, warm
+    offline cache): Taichi's frontend transforms it, and it links what it loads from the cache
+    with a copy of its whole runtime module before LLVM compiles it; ``field.from_numpy`` is
+    such a kernel for every field it fills. A simulation's set-up therefore fills its small
+    fields through :func:`sandbox.runtime.upload`, and :func:`fill` fills every upload of the
+    batch in one kernel, one serial task on the CPU (the cape's seven set-up kernels, about
+    180 ms, became one of 70-100 ms).
+
 Poses (of pins' and obstacles' motions) travel to kernels as rows of :data:`POSE_SIZE` numbers:
 the rotation ``R`` row-major, then the offset (:func:`pack_pose`).
 """
 
+import textwrap
 import types
 
 import numpy as np
@@ -69,10 +81,10 @@ from taichi.lang.exception import handle_exception_from_cpp
 from taichi.lang.matrix import make_matrix
 from taichi.lang.util import cook_dtype
 from taichi.types import ndarray_type, primitive_types
-from taichi.types.utils import is_signed
+from taichi.types.utils import is_real, is_signed
 
-__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "memoise_source_positions", "memoise_function_source",
-           "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec", "Launch"]
+__all__ = ["POSE_SIZE", "pack_pose", "copy", "copy_fields", "fill", "check_upload", "memoise_source_positions",
+           "memoise_function_source", "LineWrapper", "zeros", "dot3", "norm_sqr3", "norm3", "mat_vec", "mat_t_vec", "Launch"]
 
 #: numbers in a packed pose: R (3 x 3, row-major) then the offset
 POSE_SIZE = 12
@@ -159,6 +171,93 @@ def copy_fields(source: ti.template(), target: ti.template(), serial: ti.templat
     copy(source, target, serial)
 
 
+def fill(uploads) -> None:
+    """Fill each field of ``uploads``, a list of ``(field, values)``, with its values in one kernel.
+
+    What ``field.from_numpy(values)`` does for each (``values`` of the field's shape, then its
+    elements' for vector and matrix fields), in one launch and one compile: where a set-up fills
+    ten small fields, ten kernels cost a process's start 10-45 ms each on the 2-core VM (Taichi
+    links every kernel it loads with a copy of its runtime module), this one about as much as one
+    of them. Floats travel in the runtime's precision (in f64 if a field is), integers as 32-bit
+    ones; fields of one or two dimensions.
+    """
+    from . import runtime
+
+    parts: dict[bool, list] = {False: [], True: []}   # (integral) the values, flat, in the specs' order
+    specs, sizes = [], {False: 0, True: 0}
+    for field, values in uploads:
+        values, (kind, element) = check_upload(field, values), _element(field)
+        shape, integral = tuple(field.shape), not is_real(field.dtype)
+        parts[integral].append(values.reshape(-1))
+        specs.append(types.SimpleNamespace(field=field, integral=integral, offset=sizes[integral], shape=shape,
+                                           kind=kind, element=element, width=max(int(np.prod(element)), 1),
+                                           count=int(np.prod(shape))))
+        sizes[integral] += values.size
+    wide = (runtime.current() or ("", "f32"))[1] == "f64" or any(
+        s.field.dtype == ti.f64 for s in specs if not s.integral)
+    float_type = np.float64 if wide else np.float32
+    floats = np.concatenate(parts[False]).astype(float_type) if parts[False] else np.zeros(1, float_type)
+    ints = np.concatenate(parts[True]).astype(np.int32) if parts[True] else np.zeros(1, np.int32)
+    _fill_kernel(tuple(specs), runtime.backend() in ("x64", "arm64"))(floats, ints)
+
+
+def check_upload(field, values) -> np.ndarray:
+    """``values`` as an array for :func:`fill` to put in ``field``; a ValueError if it cannot."""
+    values, shape, (_, element) = np.asarray(values), tuple(field.shape), _element(field)
+    if values.shape != shape + element or len(shape) not in (1, 2):
+        raise ValueError(f"values of shape {values.shape} for a field of shape {shape} with elements "
+                         f"of shape {element} (fields of one or two dimensions)")
+    return values
+
+
+def _element(field) -> tuple[int, tuple]:
+    """(0, ()) for a scalar field, (1, (n,)) for a vector field, (2, (n, m)) for a matrix field."""
+    if not hasattr(field, "m"):
+        return 0, ()
+    return (1, (field.n,)) if getattr(field, "ndim", None) == 1 and field.m == 1 else (2, (field.n, field.m))
+
+
+def _fill_kernel(specs, serial: bool):
+    @ti.kernel
+    def fill_fields(floats: ti.types.ndarray(), ints: ti.types.ndarray()):
+        # on the CPU one serial task, its code inline (a parallel loop a field, a task each, with a
+        # ti.func a field took 4x as long to load from the offline cache: the cape, 106 against 21-29 ms);
+        # on a GPU a parallel loop a field, not millions of elements on one thread
+        if ti.static(serial):
+            ti.loop_config(serialize=True)
+            for _ in range(1):
+                _fill_fields(specs, floats, ints)
+        else:
+            _fill_fields(specs, floats, ints)
+
+    return fill_fields
+
+
+@ti.func
+def _fill_fields(specs: ti.template(), floats: ti.template(), ints: ti.template()):
+    for s in ti.static(specs):
+        source, field = ti.static(ints if s.integral else floats, s.field)
+        for k in range(s.count):
+            at = s.offset + k * s.width
+            if ti.static(len(s.shape) == 1 and s.kind == 0):
+                field[k] = ti.cast(source[at], field.dtype)
+            elif ti.static(len(s.shape) == 1 and s.kind == 1):
+                for c in ti.static(range(s.element[0])):
+                    field[k][c] = ti.cast(source[at + c], field.dtype)
+            elif ti.static(len(s.shape) == 1):
+                for i, j in ti.static(ti.ndrange(s.element[0], s.element[1])):
+                    field[k][i, j] = ti.cast(source[at + i * s.element[1] + j], field.dtype)
+            elif ti.static(s.kind == 0):
+                field[k // s.shape[1], k % s.shape[1]] = ti.cast(source[at], field.dtype)
+            elif ti.static(s.kind == 1):
+                for c in ti.static(range(s.element[0])):
+                    field[k // s.shape[1], k % s.shape[1]][c] = ti.cast(source[at + c], field.dtype)
+            else:
+                for i, j in ti.static(ti.ndrange(s.element[0], s.element[1])):
+                    field[k // s.shape[1], k % s.shape[1]][i, j] = ti.cast(
+                        source[at + i * s.element[1] + j], field.dtype)
+
+
 def memoise_source_positions() -> bool:
     """Make Taichi's frontend format each source position's debug message once (rule 8).
 
@@ -190,7 +289,30 @@ def memoise_source_positions() -> bool:
 
     get_pos_info._memoised = True
     ASTTransformerContext.get_pos_info = get_pos_info
+    from taichi.lang.ast import ast_transformer_utils
+
+    if getattr(ast_transformer_utils, "TextWrapper", None) is textwrap.TextWrapper:
+        ast_transformer_utils.TextWrapper = LineWrapper  # (what the original formats each message with)
     return True
+
+
+class LineWrapper(textwrap.TextWrapper):
+    """``textwrap.TextWrapper`` with a short cut for lines that fit (rule 8).
+
+    Taichi's message for a source position wraps its source line and its caret underline at 80
+    columns. Almost every line fits, and for a line of printable ASCII that fits textwrap's answer
+    is the line itself without its trailing spaces (nothing to expand, replace or break; leading
+    spaces stay on a first line), or nothing for a blank line: given so, without textwrap's
+    regular expressions. Any other line, or a wrapper with options that would change that answer,
+    goes through textwrap.
+    """
+
+    def wrap(self, text: str) -> list[str]:
+        if (len(text) <= self.width and text.isascii() and text.isprintable() and self.drop_whitespace
+                and not (self.initial_indent or self.fix_sentence_endings) and self.max_lines is None):
+            text = text.rstrip(" ")
+            return [text] if text else []
+        return super().wrap(text)
 
 
 def memoise_function_source() -> bool:
@@ -200,9 +322,6 @@ def memoise_function_source() -> bool:
     source is read; the lines are the same text as Taichi's own reading. Returns False where this
     Taichi reads sources some other way (another version), which is then left alone.
     """
-    import textwrap
-    import types
-
     try:
         from taichi.lang import kernel_impl
     except ImportError:

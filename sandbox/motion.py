@@ -222,19 +222,12 @@ class PinDriver:
             index = np.concatenate([index for index, _ in groups])
             slots = np.concatenate([np.full(len(i), kinematics.index(path)) for i, path in groups])
 
-            ints = np.stack([index, slots], axis=1).astype(np.int32)
-            points = system.to_float(system.arrays.positions[index])
-            runtime.write(lambda: self._load(ints, points))
+            runtime.upload(self.index, index)
+            runtime.upload(self.slot, slots)
+            runtime.upload(self.x0, system.arrays.positions[index])
 
     def __bool__(self) -> bool:
         return bool(self.paths)
-
-    @ti.kernel
-    def _load(self, ints: ti.types.ndarray(), points: ti.types.ndarray()):
-        for k in range(ints.shape[0]):
-            self.index[k], self.slot[k] = ints[k, 0], ints[k, 1]
-            for c in ti.static(range(3)):
-                self.x0[k][c] = points[k, c]
 
     @ti.func
     def _at(self, k, end):

@@ -6,9 +6,11 @@ import contextlib
 import io
 import warnings
 
+import numpy as np
 import taichi as ti
+from taichi.lang.util import to_numpy_type
 
-from .kernels import memoise_function_source, memoise_source_positions
+from .kernels import check_upload, fill, memoise_function_source, memoise_source_positions
 
 __all__ = ["ARCHS", "PRECISIONS", "BackendError", "init", "current", "float_type"]
 
@@ -159,23 +161,37 @@ def float_type():
 # simulation declares lives in one tree.
 
 _pending: list | None = None
+_uploads: list | None = None
 
 
 @contextlib.contextmanager
 def batch():
-    """Declare first, fill later: :func:`write` calls inside run, in order, when the block ends."""
-    global _pending
+    """Declare first, fill later: :func:`upload` s and :func:`write` jobs inside run when the block
+    ends, the uploads first (all in one kernel), then the jobs in order."""
+    global _pending, _uploads
     if _pending is not None:  # nested: the outermost block runs them
         yield
         return
-    _pending = []
+    _pending, _uploads = [], []
     try:
         yield
-        queued = _pending
+        queued, uploads = _pending, _uploads
     finally:
-        _pending = None
+        _pending = _uploads = None
+    if uploads:
+        fill(uploads)
     for job in queued:
         job()
+
+
+def upload(field, values) -> None:
+    """``field.from_numpy(values)``, now or at the end of the enclosing :func:`batch`, where one kernel
+    fills every field uploaded in it (:func:`sandbox.kernels.fill`)."""
+    values = check_upload(field, values)   # (its shape, at once)
+    if _uploads is None:
+        field.from_numpy(np.ascontiguousarray(values, dtype=to_numpy_type(field.dtype)))
+    else:
+        _uploads.append((field, values.copy()))   # (as it is now, as a write job's copy would be)
 
 
 def write(job) -> None:

@@ -24,6 +24,8 @@ from .wind import Wind
 __all__ = ["Simulation", "Diverged"]
 
 _I32_MAX = 2 ** 31 - 1   # (a compiled frame counts its steps to the next check in an i32)
+#: the most steps in one launch of a compiled frame: it reports 4 x its steps (+ flags) in an i32
+_FRAME_STEPS_MAX = _I32_MAX >> 2
 
 
 class Diverged(RuntimeError):
@@ -269,7 +271,7 @@ class Simulation:
             due = interval - self.steps % interval   # the steps to the next divergence check
             t = system.time
             if frame_mode:   # the checks run in the kernel, which stops after one that fails
-                ran, alarm, healthy = run(min(n - done, _I32_MAX), t, dt, drag, done, n,
+                ran, alarm, healthy = run(min(n - done, _FRAME_STEPS_MAX), t, dt, drag, done, n,
                                           (due, interval, self.energy_growth_limit * self._energy_scale))
             else:   # chunks end on the checks, as they do step by step
                 ran, _, _ = run(min(n - done, due), t, dt, drag, done, n)

@@ -121,12 +121,12 @@ class ParticleSystem(SpringForces):
         self.rest_length, self.ks, self.kd = self.springs.rest_length, self.springs.ks, self.springs.kd
         self._env = ti.field(fp, 4)  # gravity x, y, z [m/s^2] and drag [N s/m]: runtime values
         self._gravity_value, self._drag_value = tuple(float(g) for g in gravity), float(drag)
-        runtime.write(self._set_env)
+        runtime.upload(self._env, np.array([*self._gravity_value, self._drag_value]))
         self._sum3 = ti.Vector.field(3, fp, ())
         # the lanes of the general path's chunks and of the grid path's strips, as runtime values: a
         # constant trip count would be unrolled, not vectorised
         self._lanes = ti.field(ti.i32, 2)
-        runtime.write(lambda: self._lanes.from_numpy(np.array([STRIP, STRIP_COLUMNS], dtype=np.int32)))
+        runtime.upload(self._lanes, np.array([STRIP, STRIP_COLUMNS]))
 
         # the grid path: one (nx, ny, first particle) per cloth, a table of its 12 stencil springs
         self.grids = [b for b in arrays.bodies if b.type == "cloth"] if grid else []

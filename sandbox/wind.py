@@ -69,7 +69,7 @@ class Wind(ForceTerm):
         if packed != getattr(self, "_packed", None):
             object.__setattr__(self, "_packed", packed)
             values = np.asarray(packed, dtype=self._np_type)
-            runtime.write(lambda: self._field.from_numpy(values))
+            runtime.upload(self._field, values)
 
     @property
     def active(self) -> bool:

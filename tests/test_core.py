@@ -192,6 +192,64 @@ def test_positions_read_and_written_in_one_launch_match_the_field(precision):
         system.write_positions(np.zeros((14, 3)))
 
 
+@pytest.mark.parametrize("precision", ["f32", "f64"])
+def test_uploads_of_a_batch_fill_their_fields_in_one_kernel_as_from_numpy_would(precision, monkeypatch):
+    import taichi as ti
+    from sandbox import kernels, runtime
+
+    sandbox.Simulation(cloth(), precision=precision)   # (the runtime in this precision)
+    fp, rng = runtime.float_type(), np.random.default_rng(3)
+    made = []
+    real = kernels._fill_kernel
+    monkeypatch.setattr(kernels, "_fill_kernel", lambda specs, serial: made.append(specs) or real(specs, serial))
+    seen = []
+    with runtime.batch():
+        fields = [ti.field(fp, 5), ti.field(ti.i8, 4), ti.Vector.field(3, fp, 4), ti.Vector.field(2, ti.i32, 3),
+                  ti.Matrix.field(3, 3, fp, 2), ti.field(fp, (2, 3)), ti.Vector.field(3, fp, (2, 2)),
+                  ti.Matrix.field(2, 3, fp, (3, 2)), ti.field(ti.f64, 2)]
+        values = [rng.normal(size=5), rng.integers(-128, 128, 4), rng.normal(size=(4, 3)), rng.integers(-9, 9, (3, 2)),
+                  rng.normal(size=(2, 3, 3)), rng.normal(size=(2, 3)), rng.normal(size=(2, 2, 3)),
+                  rng.normal(size=(3, 2, 2, 3)), np.array([0.1, 1 / 3])]
+        runtime.write(lambda: seen.append(fields[0].to_numpy()))   # a job: after the uploads
+        for field, value in zip(fields, values):
+            runtime.upload(field, value)
+    assert len(made) == 1 and len(made[0]) == len(fields)
+    for field, value in zip(fields, values):
+        got = field.to_numpy()
+        np.testing.assert_array_equal(got, value.astype(got.dtype))
+    np.testing.assert_array_equal(seen[0], values[0].astype(seen[0].dtype))
+    runtime.upload(fields[0], np.arange(5.0))   # outside a batch: at once
+    np.testing.assert_array_equal(fields[0].to_numpy(), np.arange(5.0))
+    with pytest.raises(ValueError, match=r"values of shape \(4,\) for a field of shape \(5,\)"):
+        kernels.fill([(fields[0], np.zeros(4))])
+    shape_of = r"values of shape \(4, 2\) for a field of shape \(4,\) with elements of shape \(3,\)"
+    with pytest.raises(ValueError, match=shape_of):
+        with runtime.batch():   # refused where it is queued
+            runtime.upload(fields[2], np.zeros((4, 2)))
+
+
+def test_the_line_wrapper_of_source_positions_wraps_as_textwrap_does():
+    # Taichi's frontend wraps each source line and its caret underline at 80 columns (rule 8)
+    import textwrap
+
+    from taichi.lang.ast import ast_transformer_utils
+
+    from sandbox.kernels import LineWrapper
+
+    sandbox.init()
+    assert ast_transformer_utils.TextWrapper is LineWrapper
+    lines = [line for path in sorted(Path(sandbox.__file__).parent.rglob("*.py")) for line in path.read_text().split("\n")]
+    hints = [" " * (i % 40) + "^" * (i % 7) + " " * (len(line) - i % 40 - i % 7) for i, line in enumerate(lines)]
+    odd = ["", " ", " " * 81, "  x  ", "\tx = 1", "x\t", "x\u00a0 ", "\u00a0", "a" * 80, "a" * 81, "^" * 85, "x\r",
+           "é  ", "Hello. world", "w " * 40, "w " * 41, "a-b " * 25]
+    ours, theirs = LineWrapper(width=80), textwrap.TextWrapper(width=80)
+    assert sum(len(line) > 80 for line in lines) > 10   # some lines go through textwrap
+    for text in lines + hints + odd:
+        assert ours.wrap(text) == theirs.wrap(text), repr(text)
+    indented = LineWrapper(width=80, initial_indent="> ")
+    assert indented.wrap("x") == textwrap.TextWrapper(width=80, initial_indent="> ").wrap("x") == ["> x"]
+
+
 def test_simulations_coexist():
     a = sandbox.Simulation(cloth(pins=["top_edge"]), integrator="verlet")
     b = sandbox.Simulation(cloth(pins=["top_edge"]), integrator="rk4")

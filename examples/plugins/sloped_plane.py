@@ -43,8 +43,7 @@ class SlopedPlane(sandbox.Constraint):
     def bind(self, system, method="gauss_seidel", omega=1.0):
         super().bind(system, method, omega)    # sets self.system, self.method, self.omega
         self.plane = ti.field(system.dtype, 4)  # runtime values live in fields
-        values = system.to_float([*self.normal, self.offset])
-        runtime.write(lambda: self.plane.from_numpy(values))  # filled once every field is declared
+        runtime.upload(self.plane, [*self.normal, self.offset])  # filled once every field is declared
 
     @ti.func
     def _depth(self, p):
