@@ -291,6 +291,35 @@ def test_collapsed_cloth_gets_finite_normals():
     assert np.isfinite(renderer.mesh_normal.to_numpy()).all()
 
 
+class _NaNHeap:
+    """numpy, except that a new uninitialised array holds NaN: the worst a heap can leave in one."""
+
+    def __getattr__(self, name):
+        return getattr(np, name)
+
+    @staticmethod
+    def ndarray(shape, dtype=float):
+        return np.full(shape, np.nan, dtype)
+
+
+def test_the_scene_is_drawn_whatever_the_heap_leaves_in_ggui_vertex_buffers(monkeypatch, tmp_path):
+    # Taichi 1.7 makes each GGUI vertex buffer with np.ndarray and writes no texture coordinates into it.
+    # Where the heap had left NaN there (in CI: test_framing's in-process render of cloth_on_ground after
+    # cloth_heap's simulation), lavapipe drew the background alone from the second frame on. Here every
+    # uninitialised array of Taichi's staging module is NaN; the render's frames must show the scene.
+    import taichi.ui  # noqa: F401  (the staging module, under a name the package's attributes hide)
+
+    monkeypatch.setattr(sys.modules["taichi.ui.staging_buffer"], "np", _NaNHeap())
+    scene = CAPE.with_name("cloth_on_ground.yaml")
+    main(["render", str(scene), "--frames", str(tmp_path), "--size", "128x72", "--fps", "2", "--duration", "1",
+          "--quiet", "--no-caption"])
+    frames = [iio.imread(path) for path in sorted(tmp_path.glob("frame_*.png"))]
+    assert len(frames) == 2
+    for k, image in enumerate(frames):
+        colours = len(np.unique(image.reshape(-1, 3), axis=0))
+        assert colours > 100, f"frame {k}: {colours} colours (the background alone is one)"
+
+
 # -- what the exporter writes ------------------------------------------------------------
 
 

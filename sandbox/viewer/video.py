@@ -34,7 +34,8 @@ from .render import BACKGROUND, DrawOptions, SceneRenderer, StageClock, image_in
 
 # (OutputError, Progress and the output checks are imported from here by the CLI, the lectures and the tests)
 __all__ = ["ViewerVideo", "ViewerNull", "OutputError", "Progress", "image_from_buffer", "image_into", "frame_into",
-           "bytes_into", "upright_into", "check_output", "check_frames_dir", "remove_stale_partials"]
+           "bytes_into", "upright_into", "zero_vertex_buffers", "check_output", "check_frames_dir",
+           "remove_stale_partials"]
 
 
 def image_from_buffer(buffer: np.ndarray) -> np.ndarray:
@@ -78,6 +79,38 @@ def _remove_imgui_ini(existed_before: bool) -> None:
         _IMGUI_INI.unlink(missing_ok=True)
 
 
+def zero_vertex_buffers() -> bool:
+    """Make GGUI's scene calls fill vertex buffers that start as zeros (Taichi 1.7); whether it did.
+
+    ``Scene.mesh``, ``particles`` and ``lines`` copy their fields into a new numpy vertex buffer
+    of 12 floats a vertex (``taichi.ui.staging_buffer.get_vbo_field_v2``), made with
+    ``np.ndarray``: uninitialised memory. The copy writes the position, normal and colour and
+    leaves the texture coordinates (and a particle's unused normal) as whatever the heap held.
+    Where the texture coordinates were NaN (memory an earlier simulation in the process had used:
+    ``cloth_heap``'s, then an in-process render of ``cloth_on_ground``, in about two runs of
+    three), lavapipe drew the background alone from the second frame on; zeroing just those two
+    columns was enough, and why NaN there blanks that scene and not the cape was not found. A
+    zeroed buffer costs 7 us more than Taichi's for the cape's 8,300 vertices (2-core VM).
+    """
+    import taichi.ui  # noqa: F401  (imports taichi.ui.scene, which the name ti.ui.scene hides)
+
+    scene = sys.modules.get("taichi.ui.scene")
+    made = getattr(scene, "get_vbo_field_v2", None)
+    if made is None or getattr(made, "_zeroed", False):
+        return made is not None
+
+    def get_vbo_field_v2(vertices):
+        return np.zeros((vertices.shape[0], _VBO_STRIDE), dtype=np.float32)
+
+    get_vbo_field_v2._zeroed = True
+    scene.get_vbo_field_v2 = get_vbo_field_v2
+    return True
+
+
+#: floats a vertex in GGUI's vertex buffer: position, normal, texture coordinates, colour (RGBA)
+_VBO_STRIDE = 3 + 3 + 2 + 4
+
+
 def _window(title: str, size: tuple[int, int], show: bool, fps: float | None = None):
     """A GGUI window; a missing Vulkan driver becomes a :class:`~sandbox.BackendError` that says so."""
     import atexit
@@ -87,6 +120,7 @@ def _window(title: str, size: tuple[int, int], show: bool, fps: float | None = N
     from ..runtime import BackendError
 
     atexit.register(_remove_imgui_ini, _IMGUI_INI.exists())
+    zero_vertex_buffers()
 
     try:
         kwargs = {"fps_limit": round(fps)} if fps else {}
